@@ -1,0 +1,52 @@
+# Development tasks. Every target that runs code builds .venv first when it is missing or stale.
+#   make venv     .venv with the pinned requirements, this package (editable) and its ament layout
+#   make test     the test suite                      (PYTEST_ARGS='-k packaging' to narrow it)
+#   make demo     the whole ROS 2 stack, recorded and analysed   (DEMO_ARGS='--duration 20')
+#   make bench    performance figures into bench.json
+#   make clean    remove .venv and build artifacts
+
+SHELL := bash
+.SHELLFLAGS := -euo pipefail -c
+
+VENV := .venv
+PYTHON := $(VENV)/bin/python
+DEMO_ARGS ?=
+PYTEST_ARGS ?=
+
+# DDS discovery stays on this machine unless the caller says otherwise, on a domain of this make
+# run's own (derived from a pid) so that parallel runs do not cross-talk; 1..100 keeps the DDS
+# ports out of Linux's ephemeral range.
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+ifndef ROS_DOMAIN_ID
+export ROS_DOMAIN_ID := $(shell echo $$(( $$$$ % 100 + 1 )))
+endif
+
+.PHONY: venv test demo bench clean
+
+venv: $(VENV)/.stamp
+
+# pip install -e installs no data files: tools/install_ament_layout.sh adds the ament index marker,
+# share/wmm_control and lib/wmm_control/<exe> to the venv, so that
+# `AMENT_PREFIX_PATH=$PWD/.venv ros2 run wmm_control sim_node` finds the package.
+$(VENV)/.stamp: requirements.txt setup.py package.xml resource/wmm_control $(wildcard scripts/*) \
+                tools/install_ament_layout.sh
+	python3 -m venv $(VENV)
+	$(PYTHON) -m pip install --quiet --upgrade pip
+	$(PYTHON) -m pip install -r requirements.txt
+	$(PYTHON) -m pip install --no-deps --no-build-isolation -e .
+	tools/install_ament_layout.sh $(abspath $(VENV)) $(abspath $(PYTHON))
+	touch $@
+
+test: venv
+	$(PYTHON) -m pytest -q test $(PYTEST_ARGS)
+
+demo: venv
+	@echo "ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$$ROS_AUTOMATIC_DISCOVERY_RANGE"
+	$(VENV)/bin/wmm demo $(DEMO_ARGS)
+
+bench: venv
+	$(VENV)/bin/wmm bench --out bench.json
+
+clean:
+	rm -rf $(VENV) build install log *.egg-info .pytest_cache
+	find . -path ./.git -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +

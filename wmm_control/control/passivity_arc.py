@@ -1,0 +1,92 @@
+r"""The comparison controller (71): passivity-based adaptive robust control, inspired by the paper's [37, 43].
+
+.. math::
+   s = \dot e + \Lambda_0 e + \Lambda_1 \textstyle\int e,\quad \dot y_r = \dot y_d - \Lambda_0 e - \Lambda_1\int e,
+   \quad Y = [1, \|\dot y_r\|, \|\dot y_r\|^2, \|\ddot y_r\|],
+
+   \tau_a = B^{-1}(q)\big(-K s - (Y\hat\theta)^2 s / (Y\hat\theta\,\|s\| + \gamma_t)\big),\quad
+   \dot{\hat\theta} = \Gamma_\theta Y^T \|s\| - \sigma \hat\theta,\ \sigma = 0.5\,\Gamma_\theta,
+
+with B(q) = J^{-T}(q) B_a(q), so B^{-1} = B_a^{-1} Jᵀ, and ÿ_r = ÿ_d − Λ0 ė − Λ1 e. Same contract as
+:class:`~wmm_control.control.neural_ppf.NeuralPPFController`; its ε and envelope are computed with the
+scenario's PPF for the figures and metrics only (they do not enter the law).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wmm_control.control.neural_ppf import AdaptiveState, Diagnostics
+from wmm_control.control.ppf import PPF
+from wmm_control.errors import ConfigError
+from wmm_control.model.robot import RobotModel
+
+__all__ = ["PassivityARCController"]
+
+
+class PassivityARCController:
+    """The law (71)."""
+
+    name = "passivity_arc"
+
+    def __init__(self, params: dict, nominal: RobotModel):
+        self.robot = nominal
+        self.p = nominal.p
+        self.configure(params)
+        self.reset()
+
+    def configure(self, params: dict) -> None:
+        """Validate and apply the baseline.* parameters (and rate, limits, PPF for the metrics)."""
+        p = self.p
+
+        def vec(key: str, n: int = p) -> np.ndarray:
+            x = np.asarray(params[key], dtype=float)
+            if x.shape != (n,):
+                raise ConfigError(f"{key}: expected {n} values, got {x.size}")
+            if not np.all(x >= 0):
+                raise ConfigError(f"{key}: expected non-negative values, got {x.tolist()}")
+            return x
+
+        self.Lam0, self.Lam1, self.K = vec("baseline.lambda0"), vec("baseline.lambda1"), vec("baseline.k")
+        self.Gamma_theta = vec("baseline.gamma_theta")
+        if self.Gamma_theta.size != 4:
+            raise ConfigError("baseline.gamma_theta: expected 4 values (Y has 4 entries)")
+        self.ppf = PPF(params["ppf.a"], params["ppf.b"], params["ppf.p"], params["ppf.mu0"], params["ppf.mu_inf"],
+                       params["ppf.lambda"])
+        if params["rate_hz"] <= 0:
+            raise ConfigError(f"rate_hz: expected > 0, got {params['rate_hz']}")
+        self.params = dict(params)
+        self.dt = 1.0 / float(params["rate_hz"])
+        self.tau_max = float(params["limits.torque"])
+
+    def reset(self) -> None:
+        """θ̂(0) = 0, ∫e = 0."""
+        self.state = AdaptiveState(np.zeros((0, 0)), np.zeros((0, 0)), np.zeros(4), np.zeros(self.p))
+
+    def step(self, t, q, v, y_d, yd_dot, yd_ddot):
+        """One control period of (71)."""
+        P, st = self.params, self.state
+        om = self.robot.outputs
+        y = om.h(q)
+        J = om.J(q)
+        e = y - y_d
+        e_dot = J @ v - yd_dot
+        s = e_dot + self.Lam0 * e + self.Lam1 * st.int_eps
+        yr_dot = yd_dot - self.Lam0 * e - self.Lam1 * st.int_eps
+        yr_ddot = yd_ddot - self.Lam0 * e_dot - self.Lam1 * e
+        nyr = float(np.linalg.norm(yr_dot))
+        Y = np.array([1.0, nyr, nyr * nyr, float(np.linalg.norm(yr_ddot))])
+        rho = float(Y @ st.alpha)
+        ns = float(np.linalg.norm(s))
+        f = -self.K * s - rho * rho * s / (rho * ns + P["baseline.gamma_t"])
+        B_a = self.robot.dynamics.terms(q, v).B_a
+        tau_cmd = np.linalg.solve(B_a, J.T @ f)  # B⁻¹ = B_a⁻¹ Jᵀ
+        ok = bool(np.all(np.isfinite(tau_cmd)))
+        tau = np.clip(tau_cmd, -self.tau_max, self.tau_max) if ok else np.zeros(self.p)
+        pp = self.ppf.evaluate(t, e, e_dot)
+        if ok:
+            st.alpha = st.alpha + self.dt * self.Gamma_theta * (Y * ns - P["baseline.sigma_scale"] * st.alpha)
+            st.int_eps = st.int_eps + self.dt * e
+        diag = Diagnostics(y=y, e=e, mu=pp.mu, eps=pp.eps, z=s, W_norm=0.0, V_norm=0.0, alpha=st.alpha.copy(),
+                           tau_cmd=tau_cmd, violated=pp.violated, ok=ok)
+        return tau, diag

@@ -1,0 +1,117 @@
+r"""Prescribed performance function (17)-(25).
+
+Per output j: the envelope μ_j(t) (18), the normalised error ê = e/μ, the transformation ε = T(ê) (25)
+
+.. math::  T(\hat e) = \frac{1}{2p}\ln\frac{b\hat e + ab}{ab - a\hat e},\qquad
+           S(\varepsilon) = T^{-1}(\varepsilon) = \frac{ab\,(e^{2p\varepsilon} - 1)}{b + a e^{2p\varepsilon}},
+
+and the quantities of (22)-(24): ε̇ = R_T ė + Φ e with R_T = diag(T'(ê)/μ), Λ = diag(−μ̇/μ), Φ = R_T Λ.
+The time derivatives Ṙ_T and Φ̇ that (29)-(31) need are exact (tested against finite differences).
+
+An error on or outside the envelope (where T diverges) is clamped to a margin inside it and flagged, so no
+NaN ever leaves this module; the caller reports the violation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wmm_control.errors import ConfigError
+
+__all__ = ["PPF", "PPFState"]
+
+#: ê is clamped to (−a + CLAMP·(a+b), b − CLAMP·(a+b)) when it leaves the open envelope.
+CLAMP = 1e-6
+
+
+@dataclass
+class PPFState:
+    """Everything (17)-(24) gives at one instant (vectors over outputs; diagonal matrices as vectors)."""
+
+    mu: np.ndarray
+    mu_dot: np.ndarray
+    mu_ddot: np.ndarray
+    e_hat: np.ndarray
+    eps: np.ndarray
+    eps_dot: np.ndarray
+    R_T: np.ndarray
+    R_T_dot: np.ndarray
+    Lam: np.ndarray
+    Phi: np.ndarray
+    Phi_dot: np.ndarray
+    violated: np.ndarray  # bool per output: e was outside (−a μ, b μ)
+
+
+class PPF:
+    """Envelope and error transformation for p outputs; parameters are arrays of length p."""
+
+    def __init__(self, a, b, p, mu0, mu_inf, lam):
+        self.a, self.b, self.p = (np.asarray(x, dtype=float) for x in (a, b, p))
+        self.mu0, self.mu_inf, self.lam = (np.asarray(x, dtype=float) for x in (mu0, mu_inf, lam))
+        sizes = {x.shape for x in (self.a, self.b, self.p, self.mu0, self.mu_inf, self.lam)}
+        if len(sizes) != 1 or len(next(iter(sizes))) != 1:
+            raise ConfigError(f"PPF parameters must be vectors of one length, got shapes {sorted(sizes)}")
+        for nm, x in (("a", self.a), ("b", self.b), ("p", self.p), ("mu0", self.mu0), ("mu_inf", self.mu_inf)):
+            if not np.all(x > 0):
+                raise ConfigError(f"ppf.{nm}: every entry must be > 0 (18), got {x.tolist()}")
+        if not np.all(self.lam >= 0):
+            raise ConfigError(f"ppf.lambda: every entry must be ≥ 0, got {self.lam.tolist()}")
+        if not np.all(self.mu_inf <= self.mu0):
+            raise ConfigError(f"ppf: μ∞ ≤ μ0 is required (μ decreasing, (18)), got μ∞ = {self.mu_inf.tolist()}, "
+                              f"μ0 = {self.mu0.tolist()}")
+        self._k = 1.0 / (2.0 * self.p)
+        self._ab = self.a * self.b
+        self._margin = CLAMP * (self.a + self.b)
+
+    @property
+    def size(self) -> int:
+        """Number of outputs p."""
+        return self.a.size
+
+    def envelope(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """μ(t), μ̇(t), μ̈(t) of (18)."""
+        x = (self.mu0 - self.mu_inf) * np.exp(-self.lam * t)
+        return x + self.mu_inf, -self.lam * x, self.lam**2 * x
+
+    def T(self, e_hat: np.ndarray) -> np.ndarray:
+        """ε = T(ê) of (25)."""
+        return self._k * (np.log(self.b * e_hat + self._ab) - np.log(self._ab - self.a * e_hat))
+
+    def S(self, eps: np.ndarray) -> np.ndarray:
+        """ê = S(ε) = T⁻¹(ε), in (−a, b) for every finite ε (19)."""
+        r = np.exp(np.clip(2.0 * self.p * eps, -700.0, 700.0))
+        return self._ab * (r - 1.0) / (self.b + self.a * r)
+
+    def dT(self, e_hat: np.ndarray) -> np.ndarray:
+        """∂T/∂ê."""
+        return self._k * (1.0 / (e_hat + self.a) + 1.0 / (self.b - e_hat))
+
+    def d2T(self, e_hat: np.ndarray) -> np.ndarray:
+        """∂²T/∂ê²."""
+        return self._k * (1.0 / (self.b - e_hat) ** 2 - 1.0 / (e_hat + self.a) ** 2)
+
+    def inside(self, t: float, e: np.ndarray) -> np.ndarray:
+        """Per output: −a μ(t) < e < b μ(t) (17)."""
+        mu = self.envelope(t)[0]
+        return (e > -self.a * mu) & (e < self.b * mu)
+
+    def evaluate(self, t: float, e: np.ndarray, e_dot: np.ndarray) -> PPFState:
+        """ε, ε̇, R_T, Ṙ_T, Λ, Φ, Φ̇ at time t for the error e and its rate ė (20)-(24)."""
+        mu, mu_dot, mu_ddot = self.envelope(t)
+        e_hat = e / mu
+        lo, hi = -self.a + self._margin, self.b - self._margin
+        violated = ~((e_hat > -self.a) & (e_hat < self.b))
+        e_hat = np.clip(e_hat, lo, hi)
+        eps = self.T(e_hat)
+        dT = self.dT(e_hat)
+        R_T = dT / mu  # (23)
+        Lam = -mu_dot / mu  # (24)
+        Phi = R_T * Lam
+        eps_dot = R_T * e_dot + Phi * (e_hat * mu)  # (22), with the clamped e when violated
+        e_hat_dot = (e_dot * mu - e_hat * mu * mu_dot) / mu**2
+        R_T_dot = self.d2T(e_hat) * e_hat_dot / mu - dT * mu_dot / mu**2
+        Lam_dot = -(mu_ddot * mu - mu_dot**2) / mu**2
+        Phi_dot = R_T_dot * Lam + R_T * Lam_dot
+        return PPFState(mu, mu_dot, mu_ddot, e_hat, eps, eps_dot, R_T, R_T_dot, Lam, Phi, Phi_dot, violated)

@@ -1,0 +1,29 @@
+"""Error types of wmm_control: each subclasses the built-in it refines, and says what was expected."""
+
+from __future__ import annotations
+
+__all__ = ["WmmError", "ConfigError", "ModelError", "SingularityError", "PlantError", "ReferenceError_"]
+
+
+class WmmError(Exception):
+    """Base of every error this package raises on purpose."""
+
+
+class ConfigError(WmmError, ValueError):
+    """A parameter, a scenario file or a robot file is malformed or out of range."""
+
+
+class ModelError(WmmError, ValueError):
+    """The robot description cannot be turned into the controller's model."""
+
+
+class SingularityError(WmmError, ArithmeticError):
+    """The decoupling matrix D(x) = J M^-1 B_a (13) or J is (numerically) singular."""
+
+
+class PlantError(WmmError, RuntimeError):
+    """The simulated plant became non-finite or unstable (dm_control's PhysicsError pattern)."""
+
+
+class ReferenceError_(WmmError, LookupError):
+    """A reference (preview window) does not cover the requested time."""

@@ -1,0 +1,197 @@
+"""Robot description: read roles and geometry from the MJCF robot file (the single source of truth).
+
+Conventions in the robot file (documented in the README):
+
+- the chassis is the body carrying the free joint; its origin is the reference point P_o;
+- ``<custom><text name="wmm_platform" data="M_S"/></custom>`` names the platform type (m, s);
+- joints named ``steer_*`` are the steering coordinates γ (in file order), ``wheel_*`` the wheel spin
+  joints, ``arm_joint*`` the manipulator joints q_r (in file order);
+- every actuator is a ``<motor>`` on one joint; the actuator order of the file is the order of τ_a;
+- the virtual point of (10) takes its link lengths ℓ_dj from the arm bodies' offsets and the arm base
+  (x_b, y_b) from the first arm body's position.
+
+Everything here is read once; geometry is evaluated by MuJoCo at the model's reference pose with the
+chassis at the world origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from wmm_control.errors import ModelError
+from wmm_control.model.platform import PlatformType, platform_type
+
+__all__ = ["Wheel", "RobotDescription", "load_description", "MODELS_DIR", "resolve_model_path"]
+
+MODELS_DIR = Path(__file__).resolve().parents[2] / "wmm_sim" / "models"
+
+
+@dataclass(frozen=True)
+class Wheel:
+    """A driven or passive conventional wheel, in the chassis frame at γ = 0.
+
+    ``center`` [m] is the wheel centre (x, y); ``forward`` the unit rolling direction (x, y) for a positive
+    spin; ``radius`` [m]; ``steer`` the index into γ of the steering joint carrying it, or -1 if fixed.
+    """
+
+    joint: str
+    center: tuple[float, float]
+    forward: tuple[float, float]
+    radius: float
+    steer: int
+
+
+@dataclass(frozen=True)
+class RobotDescription:
+    """Roles and geometry of one robot file."""
+
+    path: Path
+    platform: PlatformType
+    steer_joints: tuple[str, ...]
+    wheels: tuple[Wheel, ...]
+    arm_joints: tuple[str, ...]
+    actuators: tuple[str, ...]
+    actuator_joints: tuple[str, ...]
+    ctrl_limit: tuple[float, ...]
+    arm_base: tuple[float, float]
+    link_lengths: tuple[float, ...]
+    chassis_height: float
+    params: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        """Number of manipulator joints."""
+        return len(self.arm_joints)
+
+    @property
+    def p(self) -> int:
+        """Number of pseudo-velocities (and outputs) p = m + s + n."""
+        return self.platform.m + self.platform.s + self.n
+
+    @property
+    def nq(self) -> int:
+        """Size of the controller's q = [x, y, φ, γ, q_r]: n + s + 3."""
+        return 3 + self.platform.s + self.n
+
+    def q_names(self) -> list[str]:
+        """Names of the entries of q."""
+        return ["x", "y", "phi", *self.steer_joints, *self.arm_joints]
+
+    def v_names(self) -> list[str]:
+        """Names of the entries of v = [η, γ̇, q̇_r]."""
+        return [*self.platform.eta_names, *(f"{j}_rate" for j in self.steer_joints),
+                *(f"{j}_rate" for j in self.arm_joints)]
+
+
+def resolve_model_path(description: str | Path) -> Path:
+    """A robot file path: as given if it exists, else looked up in wmm_sim/models/."""
+    path = Path(description)
+    if path.is_file():
+        return path.resolve()
+    candidate = MODELS_DIR / path.name
+    if candidate.is_file():
+        return candidate
+    raise ModelError(f"robot file {description!s} not found (looked in . and {MODELS_DIR})")
+
+
+def load_description(description: str | Path) -> RobotDescription:
+    """Read a robot file into a RobotDescription, or raise ModelError saying what is missing."""
+    import mujoco
+
+    path = resolve_model_path(description)
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except Exception as err:  # mujoco raises ValueError with the parser's message
+        raise ModelError(f"robot file {path}: {err}") from err
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+
+    def name(obj: int, idx: int) -> str:
+        return mujoco.mj_id2name(model, obj, idx) or ""
+
+    try:
+        key = model.text_data[model.text_adr[_text_id(model, "wmm_platform")]:].split(b"\0", 1)[0].decode()
+        m_str, s_str = key.split("_")
+        platform = platform_type(int(m_str), int(s_str))
+    except (ValueError, KeyError) as err:
+        raise ModelError(f"robot file {path}: needs <custom><text name=\"wmm_platform\" data=\"M_S\"/>") from err
+
+    free = [j for j in range(model.njnt) if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE)]
+    if len(free) != 1:
+        raise ModelError(f"robot file {path}: expected exactly one free joint (the chassis), found {len(free)}")
+    chassis = model.jnt_bodyid[free[0]]
+    origin = data.xpos[chassis].copy()
+    joints = [name(mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(model.njnt)]
+    steer = tuple(j for j in joints if j.startswith("steer_"))
+    arm = tuple(j for j in joints if j.startswith("arm_joint"))
+    if len(steer) != platform.s:
+        raise ModelError(f"robot file {path}: type ({platform.m},{platform.s}) needs {platform.s} steer_* joints, "
+                         f"found {len(steer)}")
+    if not arm:
+        raise ModelError(f"robot file {path}: no arm_joint* joints")
+
+    wheels = []
+    for j, jname in enumerate(joints):
+        if not jname.startswith("wheel_"):
+            continue
+        body = model.jnt_bodyid[j]
+        geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body
+                 and int(model.geom_type[g]) in (int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_SPHERE))]
+        if not geoms:
+            raise ModelError(f"robot file {path}: wheel joint {jname} has no cylinder geom for its radius")
+        axis = data.xaxis[j]
+        forward = np.cross(axis, [0.0, 0.0, 1.0])[:2]
+        if np.linalg.norm(forward) < 1e-9:
+            raise ModelError(f"robot file {path}: wheel joint {jname} axis is vertical")
+        forward = forward / np.linalg.norm(forward)
+        steer_idx = -1
+        parent = model.body_parentid[body]
+        for k, sname in enumerate(steer):
+            if model.jnt_bodyid[joints.index(sname)] in (body, parent):
+                steer_idx = k
+        center = (data.xpos[body] - origin)[:2]
+        wheels.append(Wheel(jname, (float(center[0]), float(center[1])), (float(forward[0]), float(forward[1])),
+                            float(model.geom_size[geoms[0]][0]), steer_idx))
+
+    actuators, act_joints, limits = [], [], []
+    for a in range(model.nu):
+        if int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
+            raise ModelError(f"robot file {path}: actuator {a} is not a joint motor")
+        actuators.append(name(mujoco.mjtObj.mjOBJ_ACTUATOR, a))
+        act_joints.append(joints[model.actuator_trnid[a][0]])
+        limits.append(float(model.actuator_ctrlrange[a][1]) if model.actuator_ctrllimited[a] else float("inf"))
+    if len(actuators) != platform.m + platform.s + len(arm):
+        raise ModelError(f"robot file {path}: p = m + s + n = {platform.m + platform.s + len(arm)} actuators "
+                         f"expected (square B_a), found {len(actuators)}")
+
+    arm_bodies = [model.jnt_bodyid[joints.index(a)] for a in arm]
+    base = (data.xpos[arm_bodies[0]] - origin)[:2]
+    lengths = [float(np.linalg.norm((data.xpos[b2] - data.xpos[b1])[:2])) for b1, b2 in zip(arm_bodies, arm_bodies[1:])]
+    ee = [s for s in range(model.nsite) if model.site_bodyid[s] == arm_bodies[-1]]
+    if not ee:
+        raise ModelError(f"robot file {path}: the last arm body needs an end-effector site")
+    lengths.append(float(np.linalg.norm((data.site_xpos[ee[0]] - data.xpos[arm_bodies[-1]])[:2])))
+
+    params: dict[str, float] = {}
+    if platform.s:
+        steer_pos = [(data.xpos[model.jnt_bodyid[joints.index(sname)]] - origin)[:2] for sname in steer]
+        if platform.s == 1:
+            params["wheelbase"] = float(np.linalg.norm(steer_pos[0]))
+        else:
+            params["wheelbase"] = float(np.linalg.norm(steer_pos[0] - steer_pos[1]))
+    return RobotDescription(path=path, platform=platform, steer_joints=steer, wheels=tuple(wheels), arm_joints=arm,
+                            actuators=tuple(actuators), actuator_joints=tuple(act_joints), ctrl_limit=tuple(limits),
+                            arm_base=(float(base[0]), float(base[1])), link_lengths=tuple(lengths),
+                            chassis_height=float(origin[2]), params=params)
+
+
+def _text_id(model, text_name: str) -> int:
+    import mujoco
+
+    idx = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, text_name)
+    if idx < 0:
+        raise KeyError(text_name)
+    return idx

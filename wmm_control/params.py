@@ -1,0 +1,197 @@
+"""Parameter schema of the three nodes: declared once (type, default, description, range), used by the
+headless runner's scenario loader AND by the ROS nodes (as ParameterDescriptors).
+
+Names follow the paper's symbols (DESIGN.md). Per-output lists have length p; an empty list means
+"derive it" where the description says so. Types are strict in files (a float parameter must be written
+with a decimal point, 50.0, because ROS 2 params files type 50 as an integer); `--set` values are coerced.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from wmm_control.errors import ConfigError
+
+__all__ = ["ParamSpec", "SCHEMAS", "NODE_NAMES", "coerce", "defaults"]
+
+FLOAT, INT, BOOL, STR, FLOATS, STRS = "double", "integer", "bool", "string", "double_array", "string_array"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: ROS type name, default, description, and an optional closed range for scalars/items."""
+
+    name: str
+    type: str
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] = ()
+    live: bool = True  # may be changed while running (ros2 param set)
+
+
+def _p(name, typ, default, desc, lo=None, hi=None, choices=(), live=True):
+    return ParamSpec(name, typ, default, desc, lo, hi, tuple(choices), live)
+
+
+INF = float("inf")
+
+CONTROLLER = [
+    _p("controller", STR, "neural_ppf", "control law: the paper's (52) or the comparison (71)",
+       choices=("neural_ppf", "passivity_arc"), live=False),
+    _p("rate_hz", FLOAT, 1000.0, "control rate [Hz]", 1.0, 100000.0, live=False),
+    _p("actuators", STRS, [], "actuator order of the command vector (empty = the robot file's)", live=False),
+    _p("outputs", STRS, [], "output names y (empty = from the platform type, (9))", live=False),
+    _p("model.description", STR, "wmm_2_0.xml", "robot file (MJCF) the controller's model is built from", live=False),
+    _p("model.nominal_scale", FLOAT, 1.0, "designer's guess: inertias and damping of D̂ (26) scaled by this", 0.01, 100.0,
+       live=False),
+    _p("model.theta_d", FLOATS, [0.7853981633974483, 0.7853981633974483],
+       "θ_d [rad]: desired arm configuration placing the virtual point P_R (10)", -10.0, 10.0, live=False),
+    _p("nominal_compensation", BOOL, False,
+       "add the model-known part of N(x_w) (31) as feedforward (false = exactly the paper)"),
+    _p("gains.kp", FLOATS, [50.0] * 4, "K_P (per output)", 0.0, INF),
+    _p("gains.ki", FLOATS, [4.0] * 4, "K_I (per output)", 0.0, INF),
+    _p("gains.kd", FLOATS, [50.0] * 4, "K_D (per output)", 0.0, INF),
+    _p("gains.beta1", FLOATS, [], "β1 of (47) (empty = k_p/k_d, (48))", 0.0, INF),
+    _p("gains.beta2", FLOATS, [], "β2 of (47) (empty = k_i/k_d, (48))", 0.0, INF),
+    _p("ppf.a", FLOATS, [4.0, 4.0, 2.5, 2.5], "a_j of (17): lower bound −a_j μ_j", 0.0, INF),
+    _p("ppf.b", FLOATS, [4.0, 4.0, 2.5, 2.5], "b_j of (17): upper bound b_j μ_j", 0.0, INF),
+    _p("ppf.p", FLOATS, [2.0] * 4, "p_j of the transformation (25)", 0.0, INF),
+    _p("ppf.mu0", FLOATS, [1.0] * 4, "μ_j0 of (18)", 0.0, INF),
+    _p("ppf.mu_inf", FLOATS, [0.05] * 4, "μ_j∞ of (18)", 0.0, INF),
+    _p("ppf.lambda", FLOATS, [0.2] * 4, "λ_j of (18) [1/s]", 0.0, INF),
+    _p("nn.enabled", BOOL, True, "use the MLNN term of (52)"),
+    _p("nn.hidden", INT, 6, "N_h, hidden neurons", 1, 1000, live=False),
+    _p("nn.inputs", STRS, ["cos_phi", "sin_phi", "q_r", "v", "e", "ppf_clock"],
+       "x_w layout (README: the tokens and their sizes)", live=False),
+    _p("nn.gamma_w", FLOAT, 2.0, "Γ_W = gamma_w I_{N_h+1} (34)", 0.0, INF),
+    _p("nn.gamma_v", FLOAT, 2.0, "Γ_V = gamma_v I_{N_i+1} (35)", 0.0, INF),
+    _p("nn.delta_w", FLOAT, 0.005, "δ_W (34)", 0.0, INF),
+    _p("nn.delta_v", FLOAT, 0.005, "δ_V (35)", 0.0, INF),
+    _p("nn.kn", FLOAT, 1.0, "k_n of the robustifying term (52); the proof needs > 0.5", 0.0, INF),
+    _p("nn.seed", INT, 0, "seed of V̂(0)", 0, 2**31 - 1, live=False),
+    _p("nn.v0_scale", FLOAT, 0.5, "V̂(0) ~ uniform(−v0_scale, v0_scale)", 0.0, INF, live=False),
+    _p("nn.projection", BOOL, False, "project Ŵ, V̂ onto Ω_W, Ω_V (34)-(35)"),
+    _p("nn.w_max", FLOAT, 10.0, "radius of Ω_W: ‖Ŵ‖_F ≤ w_max", 0.0, INF),
+    _p("nn.v_max", FLOAT, 10.0, "radius of Ω_V: ‖V̂‖_F ≤ v_max", 0.0, INF),
+    _p("arc.enabled", BOOL, True, "use the adaptive robust term (33), (36)"),
+    _p("arc.gamma_alpha", FLOATS, [0.25, 0.25e-6], "Γ_α = diag(gamma_alpha) (36)", 0.0, INF),
+    _p("arc.delta_alpha", FLOAT, 0.25, "δ_α (36)", 0.0, INF),
+    _p("arc.gamma_t", FLOAT, 200.0, "γ_t of the tanh robust term (32)", 1e-9, INF),
+    _p("arc.alpha0", FLOATS, [0.0, 0.0], "α_0, a priori estimate of α; also α̂(0)", 0.0, INF),
+    _p("arc.projection", BOOL, False, "project α̂ onto Ω_α (36)"),
+    _p("arc.alpha_max", FLOAT, 100.0, "radius of Ω_α: ‖α̂‖ ≤ alpha_max", 0.0, INF),
+    _p("limits.torque", FLOAT, 20.0, "|τ_a| ≤ this [N m] (saturation applied by the controller too)", 0.0, INF),
+    _p("baseline.lambda0", FLOATS, [10.0, 10.0, 0.5, 0.5], "Λ_0 of (71)", 0.0, INF),
+    _p("baseline.lambda1", FLOATS, [0.1, 0.1, 0.05, 0.05], "Λ_1 of (71)", 0.0, INF),
+    _p("baseline.k", FLOATS, [50.0, 50.0, 2.5, 2.5], "K of (71)", 0.0, INF),
+    _p("baseline.gamma_t", FLOAT, 1000.0, "γ_t of (71)", 1e-9, INF),
+    _p("baseline.gamma_theta", FLOATS, [0.025, 0.005, 0.00005, 0.0005], "Γ_θ = diag(...) of (71)", 0.0, INF),
+    _p("baseline.sigma_scale", FLOAT, 0.5, "σ = sigma_scale Γ_θ of (71)", 0.0, INF),
+    _p("state_timeout", FLOAT, 0.1, "state older than this [s, sim time] is stale: zero effort, reported", 0.0, INF),
+]
+
+SIM = [
+    _p("mode", STR, "lockstep", "lockstep (deterministic) or realtime (wall clock)", choices=("lockstep", "realtime"),
+       live=False),
+    _p("plant", STR, "ideal", "ideal (the paper's reduced model, RK4) or mujoco (contact physics)",
+       choices=("ideal", "mujoco"), live=False),
+    _p("dt", FLOAT, 0.001, "plant step per command = control period [s]", 1e-6, 1.0, live=False),
+    _p("physics_dt", FLOAT, 0.0005, "MuJoCo's own timestep [s]; dt must be a whole multiple of it", 1e-6, 1.0,
+       live=False),
+    _p("duration", FLOAT, 60.0, "stop after this much sim time [s] (0 = never)", 0.0, INF, live=False),
+    _p("model.description", STR, "wmm_2_0.xml", "robot file (MJCF) simulated", live=False),
+    _p("q0", FLOATS, [2.0, 0.0, 0.0, -0.7853981633974483, -0.7853981633974483],
+       "initial q = [x, y, φ, γ, q_r] (m, rad)", -1e6, 1e6, live=False),
+    _p("limits.torque", FLOAT, 20.0, "actuator saturation |τ| ≤ this [N m]", 0.0, INF),
+    _p("command_timeout", FLOAT, 0.05, "realtime: zero effort when the newest command is older [s]", 0.0, INF),
+    _p("disturbance.enabled", BOOL, True, "apply τ_d = A sin(f t)·1 + c sgn(v) in (3)-(4)"),
+    _p("disturbance.amplitude", FLOAT, 0.25, "A [N m] of τ_d", 0.0, INF),
+    _p("disturbance.frequency", FLOAT, 0.05, "f [rad/s] of τ_d", 0.0, INF),
+    _p("disturbance.coulomb", FLOAT, 0.8, "c [N m] of τ_d (Coulomb part D_c sgn(v))", 0.0, INF),
+    _p("payload.mass", FLOAT, 0.0, "unmodelled point mass at the end effector [kg] (MuJoCo)", 0.0, 1000.0, live=False),
+    _p("publish_rate_hz", FLOAT, 0.0, "state publishing rate [Hz] (0 = every step)", 0.0, INF, live=False),
+]
+
+REFERENCE = [
+    _p("shape", STR, "circle", "trajectory of P_R", choices=("circle",)),
+    _p("center", FLOATS, [0.0, 0.0], "circle centre [m], world frame", -1e6, 1e6),
+    _p("radius", FLOAT, 2.0, "circle radius [m]", 0.0, 1e6),
+    _p("omega", FLOAT, 0.2, "angular rate [rad/s]; its sign is the direction", -100.0, 100.0),
+    _p("phase0", FLOAT, 0.0, "phase at t = 0 [rad]", -1e6, 1e6),
+    _p("arm_targets", FLOATS, [0.7853981633974483, 0.7853981633974483], "θ_d [rad], desired arm joints", -10.0, 10.0),
+    _p("extra_targets", FLOATS, [], "desired values of the γ¹ / φ outputs (empty = 0)", -10.0, 10.0),
+    _p("preview_s", FLOAT, 0.5, "length of the published preview window [s]", 0.0, 100.0),
+    _p("preview_dt", FLOAT, 0.01, "spacing of preview samples [s]", 1e-4, 10.0),
+]
+
+SCHEMAS: dict[str, dict[str, ParamSpec]] = {
+    "wmm_controller": {s.name: s for s in CONTROLLER},
+    "wmm_sim": {s.name: s for s in SIM},
+    "wmm_reference": {s.name: s for s in REFERENCE},
+}
+NODE_NAMES = tuple(SCHEMAS)
+_ALIASES = {"controller": "wmm_controller", "sim": "wmm_sim", "reference": "wmm_reference"}
+
+
+def node_name(name: str) -> str:
+    """Canonical node section name from `wmm_sim` or its alias `sim`."""
+    name = _ALIASES.get(name, name)
+    if name not in SCHEMAS:
+        raise ConfigError(f"unknown node {name!r}: expected one of {', '.join(NODE_NAMES)}")
+    return name
+
+
+def defaults(node: str) -> dict[str, Any]:
+    """Default values of one node's parameters (fresh copies)."""
+    return {k: (list(s.default) if isinstance(s.default, list) else s.default) for k, s in SCHEMAS[node].items()}
+
+
+def coerce(spec: ParamSpec, value: Any, where: str, strict: bool = False) -> Any:
+    """Check one value against its spec; return it in canonical Python type, or raise ConfigError.
+
+    ``strict`` refuses an integer where a double is declared (what ROS 2 does with params files).
+    """
+    label = f"{where}: {spec.name}"
+
+    def num(x: Any, integer: bool) -> float | int:
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise ConfigError(f"{label}: expected a {'whole number' if integer else 'number'}, got {x!r}")
+        if integer:
+            if isinstance(x, float):
+                raise ConfigError(f"{label}: expected a whole number, got {x!r}")
+            out: float | int = int(x)
+        else:
+            if strict and isinstance(x, int):
+                raise ConfigError(f"{label}: expected a double (write {x}.0: ROS 2 types {x} as an integer)")
+            out = float(x)
+        if out != out:
+            raise ConfigError(f"{label}: expected a finite number, got NaN")
+        if (spec.lo is not None and out < spec.lo) or (spec.hi is not None and out > spec.hi):
+            raise ConfigError(f"{label}: expected a value in [{spec.lo}, {spec.hi}], got {out}")
+        return out
+
+    t = spec.type
+    if t == BOOL:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{label}: expected true or false, got {value!r}")
+        return value
+    if t == STR:
+        if not isinstance(value, str):
+            raise ConfigError(f"{label}: expected a string, got {value!r}")
+        if spec.choices and value not in spec.choices:
+            raise ConfigError(f"{label}: expected one of {', '.join(spec.choices)}, got {value!r}")
+        return value
+    if t in (FLOAT, INT):
+        return num(value, t == INT)
+    if t in (FLOATS, STRS):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{label}: expected a list, got {value!r}")
+        if t == STRS:
+            if not all(isinstance(x, str) for x in value):
+                raise ConfigError(f"{label}: expected a list of strings, got {value!r}")
+            return list(value)
+        return [num(x, False) for x in value]
+    raise AssertionError(t)

@@ -1,0 +1,57 @@
+r"""Reference trajectories for the outputs y = [P_R, γ¹ | φ, q_r] (9).
+
+The circle: P_R,d(t) = c + r [cos(ω t + φ_0), sin(ω t + φ_0)], with exact ẏ_d and ÿ_d; the other outputs
+(γ¹ or the heading of (3,0), then the arm joints) hold constant targets (θ_d for the arm).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wmm_control.errors import ConfigError
+
+__all__ = ["CircleTrajectory", "make_trajectory"]
+
+
+class CircleTrajectory:
+    """A circle for P_R plus constant targets for the remaining outputs; ``sample(t)`` → (y_d, ẏ_d, ÿ_d)."""
+
+    def __init__(self, center, radius: float, omega: float, phase0: float, targets):
+        self.center = np.asarray(center, dtype=float)
+        if self.center.shape != (2,):
+            raise ConfigError(f"center: expected 2 values [m], got {self.center.size}")
+        if not radius >= 0:
+            raise ConfigError(f"radius: expected ≥ 0, got {radius}")
+        self.radius, self.omega, self.phase0 = float(radius), float(omega), float(phase0)
+        self.targets = np.asarray(targets, dtype=float)
+        self.p = 2 + self.targets.size
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """y_d(t), ẏ_d(t), ÿ_d(t)."""
+        th = self.omega * t + self.phase0
+        c, s = np.cos(th), np.sin(th)
+        r, w = self.radius, self.omega
+        y = np.concatenate((self.center + r * np.array([c, s]), self.targets))
+        yd = np.zeros(self.p)
+        ydd = np.zeros(self.p)
+        yd[0:2] = r * w * np.array([-s, c])
+        ydd[0:2] = -r * w * w * np.array([c, s])
+        return y, yd, ydd
+
+    def sample_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Stacked samples (N×p each) for a preview window."""
+        out = [self.sample(float(t)) for t in times]
+        return tuple(np.array([o[i] for o in out]) for i in range(3))  # type: ignore[return-value]
+
+
+def make_trajectory(params: dict, n_extra: int, n_arm: int) -> CircleTrajectory:
+    """The reference node's trajectory from its parameters (shape, center, radius, omega, phase0, …)."""
+    if params["shape"] != "circle":
+        raise ConfigError(f"shape: only 'circle' is implemented, got {params['shape']!r}")
+    arm = list(params["arm_targets"])
+    if len(arm) != n_arm:
+        raise ConfigError(f"arm_targets: expected {n_arm} angles (one per arm joint), got {len(arm)}")
+    extra = list(params["extra_targets"]) or [0.0] * n_extra
+    if len(extra) != n_extra:
+        raise ConfigError(f"extra_targets: expected {n_extra} values (the γ¹/φ outputs), got {len(extra)}")
+    return CircleTrajectory(params["center"], params["radius"], params["omega"], params["phase0"], extra + arm)

@@ -1,0 +1,132 @@
+"""Headless closed loop: plant, reference and controller in one process through the library objects.
+
+This is the path `wmm run` takes, and the one the ROS nodes reproduce over DDS (lockstep). Per control step
+k (t_k = k dt): read the plant state, sample the reference, compute τ, step the plant, log one row.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wmm_control.control import make_controller
+from wmm_control.errors import ConfigError
+from wmm_control.metrics import compute_metrics
+from wmm_control.model.robot import RobotModel, build_robot
+from wmm_control.reference import make_trajectory
+from wmm_control.scenario import Scenario
+from wmm_sim.plants import make_plant
+
+__all__ = ["Experiment", "build_experiment", "run", "TIMESERIES_KEYS"]
+
+TIMESERIES_KEYS = ("t", "y", "y_d", "e", "mu", "eps", "z", "tau", "tau_cmd", "q", "v", "W_norm", "V_norm", "alpha")
+
+
+@dataclass
+class Experiment:
+    """Everything one closed-loop run needs, built and checked before anything runs."""
+
+    scenario: Scenario
+    nominal: RobotModel
+    controller: object
+    plant: object
+    trajectory: object
+    steps: int
+
+
+def build_experiment(scn: Scenario, duration: float | None = None) -> Experiment:
+    """Build and cross-check the plant, the controller's model and law, and the reference."""
+    sim, ref, ctl = scn.sim, scn.reference, scn.controller
+    nominal = build_robot(ctl["model.description"], ctl["model.theta_d"], ctl["model.nominal_scale"])
+    desc = nominal.desc
+    for key, names in (("actuators", list(desc.actuators)), ("outputs", nominal.outputs.output_names)):
+        if ctl[key] and list(ctl[key]) != names:
+            raise ConfigError(f"wmm_controller: {key}: expected {names} (the headless runner uses the robot file's "
+                              f"order), got {ctl[key]}")
+    controller = make_controller(ctl, nominal)
+    plant = make_plant(sim)
+    if plant.robot.p != nominal.p:
+        raise ConfigError(f"the simulated robot has p = {plant.robot.p}, the controller's model p = {nominal.p}")
+    if abs(plant.dt * ctl["rate_hz"] - 1.0) > 1e-9:
+        raise ConfigError(f"wmm_sim: dt = {plant.dt} s is not the control period 1/rate_hz = {1.0 / ctl['rate_hz']} s")
+    n_extra = nominal.p - 2 - desc.n
+    traj = make_trajectory(ref, n_extra, desc.n)
+    if traj.p != nominal.p:
+        raise ConfigError(f"wmm_reference: the trajectory has {traj.p} outputs, the controller {nominal.p}")
+    # (17) at t = 0: the initial error must lie inside the envelope, or the transformation (20) is undefined.
+    e0 = nominal.outputs.h(plant.q) - traj.sample(0.0)[0]
+    ppf = controller.ppf
+    inside = ppf.inside(0.0, e0)
+    if not np.all(inside):
+        bad = [f"{nominal.outputs.output_names[j]}: e(0) = {e0[j]:.3f} not in ({-ppf.a[j] * ppf.mu0[j]:.3f}, "
+               f"{ppf.b[j] * ppf.mu0[j]:.3f})" for j in np.flatnonzero(~inside)]
+        raise ConfigError(f"{scn.name}: the initial error violates (17): {'; '.join(bad)}")
+    dur = sim["duration"] if duration is None else float(duration)
+    if not dur > 0:
+        raise ConfigError(f"duration: expected > 0 s, got {dur}")
+    steps = int(round(dur / plant.dt))
+    return Experiment(scn, nominal, controller, plant, traj, steps)
+
+
+def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
+    """Run the closed loop; returns (timeseries dict of arrays, metrics dict)."""
+    N, p = exp.steps, exp.nominal.p
+    plant, ctrl, traj = exp.plant, exp.controller, exp.trajectory
+    nq = plant.q.size
+    ts = {k: np.zeros((N, p)) for k in ("y", "y_d", "e", "mu", "eps", "z", "tau", "tau_cmd", "v")}
+    ts["t"] = np.zeros(N)
+    ts["q"] = np.zeros((N, nq))
+    ts["W_norm"], ts["V_norm"] = np.zeros(N), np.zeros(N)
+    ts["alpha"] = np.zeros((N, exp.controller.state.alpha.size))
+    bar = _progress(N, progress)
+    wall0 = time.perf_counter()
+    dt = plant.dt
+    for k in range(N):
+        t = k * dt
+        q, v = plant.q, plant.v
+        y_d, yd_dot, yd_ddot = traj.sample(t)
+        tau, diag = ctrl.step(t, q, v, y_d, yd_dot, yd_ddot)
+        ts["t"][k] = t
+        ts["q"][k], ts["v"][k] = q, v
+        ts["y"][k], ts["y_d"][k], ts["e"][k] = diag.y, y_d, diag.e
+        ts["mu"][k], ts["eps"][k], ts["z"][k] = diag.mu, diag.eps, diag.z
+        ts["tau_cmd"][k] = diag.tau_cmd
+        ts["W_norm"][k], ts["V_norm"][k], ts["alpha"][k] = diag.W_norm, diag.V_norm, diag.alpha
+        ts["tau"][k] = plant.step(tau)
+        if bar is not None and k % 500 == 0:
+            bar.update(min(500, N - k))
+    wall = time.perf_counter() - wall0
+    if bar is not None:
+        bar.close()
+    ctl = exp.scenario.controller
+    extra = plant.extra_metrics() if hasattr(plant, "extra_metrics") else None
+    metrics = compute_metrics(ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=float(np.min(plant.tau_max)),
+                              scenario=exp.scenario.name, controller=ctrl.name, plant=plant.name,
+                              outputs=exp.nominal.outputs.output_names, actuators=list(exp.nominal.desc.actuators),
+                              wall_s=wall, extra=extra)
+    return ts, metrics
+
+
+def save(out: Path, ts: dict, metrics: dict) -> None:
+    """DIR/metrics.json and DIR/timeseries.npz."""
+    import json
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    np.savez(out / "timeseries.npz", **ts)
+
+
+def _progress(total: int, enabled: bool | None):
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, unit="step", unit_scale=True, desc="sim", leave=False)

@@ -1,0 +1,35 @@
+"""Plant factory: the sim node's `plant` parameter → a plant object (same contract for all).
+
+Plant contract: ``reset()``; ``step(tau) -> tau_applied`` advances ``dt`` under the saturated torque;
+attributes ``t`` [s], ``q`` = [x, y, φ, γ, q_r], ``v`` = [η, γ̇, q̇_r], ``wheel_angles`` [rad], ``dt``,
+``robot`` (the true model), ``name``.
+"""
+
+from __future__ import annotations
+
+from wmm_control.errors import ConfigError
+
+__all__ = ["make_plant", "PLANTS"]
+
+PLANTS = ("ideal", "mujoco")
+
+
+def make_plant(sim_params: dict):
+    """Build the plant named by sim_params['plant'] on the true (unscaled) robot model."""
+    kind = sim_params["plant"]
+    if kind == "ideal":
+        from wmm_control.model.description import load_description
+        from wmm_control.model.robot import build_robot
+        from wmm_sim.ideal_plant import IdealPlant
+
+        desc_path = sim_params["model.description"]
+        # The plant needs H(q) only, which does not depend on θ_d: any θ_d builds the same kinematics.
+        robot = build_robot(desc_path, [0.0] * load_description(desc_path).n)
+        return IdealPlant(robot, sim_params)
+    if kind == "mujoco":
+        try:
+            from wmm_sim.plant import MujocoPlant
+        except ImportError as err:
+            raise ConfigError("plant: mujoco is not available yet (wmm_sim.plant missing)") from err
+        return MujocoPlant(sim_params)
+    raise ConfigError(f"plant: expected one of {', '.join(PLANTS)}, got {kind!r}")

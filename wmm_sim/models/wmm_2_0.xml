@@ -15,6 +15,9 @@
     arm link 1   l_1 = 0.514 m, 2.0 kg (slender rod about its COM: m l^2 / 12)
     arm link 2   l_2 = 0.362 m, 1.2 kg
     viscous friction (D_a): 0.05 N m s/rad on the wheels, 0.10 on the arm joints
+    arm drive armature (gear-motor rotor inertia reflected through the gearbox, e.g. 2e-5 kg m^2 x 100^2):
+                 0.20 kg m^2 on joint 1, 0.10 on joint 2. Without it the 0.05 kg m^2 distal link is
+                 dominated by the paper's 0.8 N m Coulomb term (16 rad/s^2 of friction deceleration).
   The link lengths equal the paper's l_d1 = 0.514 m and l_d2 = 0.362 m, so the virtual point P_R of
   (9)-(10) is the end effector whenever the arm sits at theta_d.
 -->
@@ -47,11 +50,11 @@
         <geom name="wheel_right_geom" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" rgba="0.1 0.1 0.1 1"/>
       </body>
       <body name="link1" pos="0.20 0 0.175">
-        <joint name="arm_joint1" type="hinge" axis="0 0 1" damping="0.10"/>
+        <joint name="arm_joint1" type="hinge" axis="0 0 1" damping="0.10" armature="0.2"/>
         <inertial pos="0.257 0 0" mass="2.0" diaginertia="0.0005 0.044033 0.044033"/>
         <geom name="link1_geom" type="capsule" fromto="0 0 0 0.514 0 0" size="0.025" contype="0" conaffinity="0" rgba="0.9 0.5 0.1 1"/>
         <body name="link2" pos="0.514 0 0.06">
-          <joint name="arm_joint2" type="hinge" axis="0 0 1" damping="0.10"/>
+          <joint name="arm_joint2" type="hinge" axis="0 0 1" damping="0.10" armature="0.1"/>
           <inertial pos="0.181 0 0" mass="1.2" diaginertia="0.0003 0.013104 0.013104"/>
           <geom name="link2_geom" type="capsule" fromto="0 0 0 0.362 0 0" size="0.02" contype="0" conaffinity="0" rgba="0.9 0.7 0.1 1"/>
           <site name="end_effector" pos="0.362 0 0" size="0.02"/>

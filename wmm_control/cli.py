@@ -1,0 +1,65 @@
+"""`wmm`: the command-line front end.
+
+Each subcommand lives in ``wmm_control.tools.<name>`` with ``add_arguments(parser)`` and ``main(args) -> int``.
+Errors of this package (bad config, missing robot file, …) become one line on stderr and exit code 2, never a
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+from wmm_control.errors import WmmError
+
+__all__ = ["main", "SUBCOMMANDS"]
+
+SUBCOMMANDS = {
+    "run": "headless closed loop → metrics.json + timeseries.npz",
+    "demo": "the whole ROS 2 stack over DDS, recorded to a bag, analysed",
+    "analyze": "metrics.json + the paper's figures from a bag",
+    "replay": "play a bag onto DDS with its timing",
+    "bench": "performance figures as JSON",
+}
+
+
+def _ros_env_defaults() -> None:
+    # DDS discovery stays on this machine unless the user decided otherwise.
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `wmm` console script."""
+    _ros_env_defaults()
+    parser = argparse.ArgumentParser(prog="wmm", description="wmm_control: neural PPF control of type (m,s) WMMs")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    modules = {}
+    for name, help_text in SUBCOMMANDS.items():
+        sp = sub.add_parser(name, help=help_text, description=help_text)
+        try:
+            mod = importlib.import_module(f"wmm_control.tools.{name}")
+        except ModuleNotFoundError as err:
+            if not (err.name or "").startswith("wmm_control.tools"):
+                raise
+            continue
+        mod.add_arguments(sp)
+        modules[name] = mod
+    args = parser.parse_args(argv)
+    mod = modules.get(args.command)
+    if mod is None:
+        print(f"wmm {args.command}: not available in this build", file=sys.stderr)
+        return 2
+    try:
+        return int(mod.main(args) or 0)
+    except WmmError as err:
+        print(f"wmm {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"wmm {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

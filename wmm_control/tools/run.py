@@ -1,0 +1,44 @@
+"""`wmm run`: the headless closed loop of one scenario → DIR/metrics.json and DIR/timeseries.npz."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from wmm_control.runner import build_experiment, run, save
+from wmm_control.scenario import load_scenario
+
+__all__ = ["add_arguments", "main"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of `wmm run`."""
+    p.add_argument("--config", required=True, help="scenario (ROS 2 params file), e.g. config/paper_fig5_9.yaml")
+    p.add_argument("--plant", choices=("ideal", "mujoco"), help="override wmm_sim.plant")
+    p.add_argument("--controller", choices=("neural_ppf", "passivity_arc"), help="override wmm_controller.controller")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: wmm_sim.duration)")
+    p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override one parameter, e.g. controller.gains.kp=[60.0,60.0,50.0,50.0] (repeatable)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: when stderr is a terminal)")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run and write the results; prints the metrics summary."""
+    overrides = list(args.set)
+    if args.plant:
+        overrides.append(f"sim.plant={args.plant}")
+    if args.controller:
+        overrides.append(f"controller.controller={args.controller}")
+    scn = load_scenario(args.config, overrides)
+    exp = build_experiment(scn, duration=args.duration)
+    ts, metrics = run(exp, progress=args.progress)
+    out = Path(args.out)
+    save(out, ts, metrics)
+    print(json.dumps({k: metrics[k] for k in ("ppf_violations", "ppf_min_margin", "rms_error_steady",
+                                              "max_abs_error_steady", "max_abs_torque", "finite",
+                                              "realtime_factor")}, indent=None))
+    print(f"wrote {out / 'metrics.json'} and {out / 'timeseries.npz'}")
+    return 0

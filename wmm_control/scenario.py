@@ -135,4 +135,16 @@ def parse_set(item: str) -> tuple[str, str, Any]:
         val = yaml.safe_load(rhs)
     except yaml.YAMLError as err:
         raise ConfigError(f"--set {item!r}: value is not valid YAML") from err
-    return node_name(node), key.strip(), val
+    return node_name(node), key.strip(), _numbers(val)
+
+
+def _numbers(val: Any) -> Any:
+    """YAML 1.1 reads 1e6 as a string; on the command line it means a number."""
+    if isinstance(val, list):
+        return [_numbers(v) for v in val]
+    if isinstance(val, str):
+        try:
+            return float(val)
+        except ValueError:
+            return val
+    return val

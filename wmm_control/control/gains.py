@@ -10,8 +10,9 @@ Re H(jω) > 0 for all ω, (iii) lim ω² Re H(jω) > 0. With N(jω) conj D(jω),
 .. math::  \mathrm{Re}\,H(j\omega)\,|D|^2 = (k_d-\beta_1)\,\omega^4 + (\beta_1 k_p - \beta_2 k_d - k_i)\,\omega^2 + \beta_2 k_i,
 
 a quadratic c2 w² + c1 w + c0 in w = ω² ≥ 0, so (ii)-(iii) hold iff c2 > 0, c0 > 0 and (c1 ≥ 0 or c1² < 4 c2 c0).
-With the paper's choice β1 = k_p/k_d, β2 = k_i/k_d these reduce to its sufficient conditions
-k_p < k_d², k_p k_d > k_i, k_p² > 2 k_i k_d (which imply c2 > 0, Hurwitz, c1 > 0).
+With the paper's choice β1 = k_p/k_d, β2 = k_i/k_d, its conditions k_p < k_d², k_p k_d > k_i,
+k_p² > 2 k_i k_d imply c2 > 0, Hurwitz and c1 > 0: they are sufficient, not necessary (c1 < 0 with
+c1² < 4 c2 c0 is SPR too). We check the exact conditions, so every SPR gain set is accepted.
 """
 
 from __future__ import annotations
@@ -47,8 +48,7 @@ def spr_reason(kp: float, ki: float, kd: float, beta1: float, beta2: float) -> s
                 f"{kp:g} vs {kd**2:g})")
     if not (c1 >= 0 or c1 * c1 < 4.0 * c2 * c0):
         w = -c1 / (2 * c2)
-        return (f"Re H(jω) < 0 near ω = {np.sqrt(w):.3g} rad/s (Lemma 1 ii; with the paper's β this is "
-                f"k_p² > 2 k_i k_d: {kp**2:g} vs {2 * ki * kd:g})")
+        return f"Re H(jω) < 0 near ω = {np.sqrt(w):.3g} rad/s (Lemma 1 ii: c1² ≥ 4 c2 c0 with c1 < 0)"
     return None
 
 

@@ -9,8 +9,9 @@ Per step:
 1. y = h(q), e = y − y_d, ė = J v − ẏ_d; the PPF gives ε, ε̇, R_T, … (17)-(24);
 2. Z = ε̇ + β1 ε + β2 ∫ε (47); u_PID = K_P ε + K_I ∫ε + K_D ε̇ (52);
 3. the MLNN estimate Ŵᵀσ(V̂ᵀx_w), the robustifying k_n h Z, the adaptive robust Yα̂ Tanh(νYα̂Z/γ_t) (33);
-4. optionally (``nominal_compensation``) minus N̂, the model-known part of N(x_w) (31) from the nominal model;
-5. τ_ℓ = ÿ_d − R_T⁻¹(u_PID + NN + k_n h Z + ARC − N̂) and τ_a = D̂⁻¹ τ_ℓ (26), (52);
+4. optionally (``nominal_compensation``) N̂, the model-known part of N(x_w) (31) from the nominal model;
+5. τ_ℓ = ÿ_d − R_T⁻¹(u_PID + NN + k_n h Z + ARC + N̂) and τ_a = D̂⁻¹ τ_ℓ (26), (52), so that (30) becomes
+   ε̈ = −u_PID − NN − … + (N − N̂) + R_T L_η L_f h: the network learns only the residual N − N̂;
 6. Euler steps of (34)-(36) and of ∫ε.
 
 The paper's (32) writes the PID on e; (44) and (52) need it on ε: we implement (52) (README).
@@ -148,7 +149,7 @@ class NeuralPPFController:
             # R_T⁻¹ N̂: drift J̇v − J M̂⁻¹(Ĉv + D̂_a v) and the PPF terms of (31), in output coordinates
             drift = om.Jdot_v(q, v) - J @ np.linalg.solve(T.M_a, T.n_a + T.D_a @ v)
             ppf_terms = (pp.R_T_dot * e_dot + pp.Phi_dot * e + pp.Phi * e_dot) / R_T
-            tau_l = yd_ddot - u / R_T + drift + ppf_terms
+            tau_l = yd_ddot - u / R_T - drift - ppf_terms  # u + N̂ in place of u: ε̈ = −u + (N − N̂)
         else:
             tau_l = yd_ddot - u / R_T  # (52)
         # τ_a = D̂⁻¹ τ_ℓ = B̂_a⁻¹ M̂_a J⁻¹ τ_ℓ (26)

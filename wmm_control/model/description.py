@@ -4,8 +4,17 @@ Conventions in the robot file (documented in the README):
 
 - the chassis is the body carrying the free joint; its origin is the reference point P_o;
 - ``<custom><text name="wmm_platform" data="M_S"/></custom>`` names the platform type (m, s);
-- joints named ``steer_*`` are the steering coordinates γ (in file order), ``wheel_*`` the wheel spin
-  joints, ``arm_joint*`` the manipulator joints q_r (in file order);
+- joints named ``steer_*`` are the steering coordinates γ (in file order; vertical axes, +z), ``wheel_*`` the
+  wheel spin joints, ``arm_joint*`` the manipulator joints q_r (in file order);
+- a steered wheel is centred: its spin joint's body (or that body's parent) carries the ``steer_*`` joint and its
+  centre lies on the steering axis;
+- ``wheel_omni_*`` joints are Swedish 90° (omni) wheels: they roll along their heading (spin = fᵀv_c / r) but
+  their free, massless rollers impose no sliding constraint; every other wheel is a conventional wheel with
+  both the rolling and the sliding (no-slip) constraint. The sliding constraints are checked against the
+  platform type's Q(γ), b(γ) at load time (a robot file whose layout does not fit its type is refused);
+- ``<custom><text name="wmm_mujoco" data="yes"/></custom>`` marks a file that is also a faithful MuJoCo
+  contact model; without it the file is a kinematic/inertial description only (exact-model plant) and
+  ``plant: mujoco`` is refused;
 - every actuator is a ``<motor>`` on one joint; the actuator order of the file is the order of τ_a;
 - the virtual point of (10) takes its link lengths ℓ_dj from the arm bodies' offsets and the arm base
   (x_b, y_b) from the first arm body's position.
@@ -24,7 +33,7 @@ import numpy as np
 from wmm_control.errors import ModelError
 from wmm_control.model.platform import PlatformType, platform_type
 
-__all__ = ["Wheel", "RobotDescription", "load_description", "MODELS_DIR", "resolve_model_path"]
+__all__ = ["Wheel", "RobotDescription", "load_description", "MODELS_DIR", "resolve_model_path", "sliding_residual"]
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "wmm_sim" / "models"
 
@@ -34,7 +43,8 @@ class Wheel:
     """A driven or passive conventional wheel, in the chassis frame at γ = 0.
 
     ``center`` [m] is the wheel centre (x, y); ``forward`` the unit rolling direction (x, y) for a positive
-    spin; ``radius`` [m]; ``steer`` the index into γ of the steering joint carrying it, or -1 if fixed.
+    spin; ``radius`` [m]; ``steer`` the index into γ of the steering joint carrying it, or -1 if fixed;
+    ``omni`` True for a Swedish 90° wheel (rolling constraint only, no sliding constraint).
     """
 
     joint: str
@@ -42,6 +52,15 @@ class Wheel:
     forward: tuple[float, float]
     radius: float
     steer: int
+    omni: bool = False
+
+    def heading(self, gamma: np.ndarray) -> np.ndarray:
+        """Rolling direction f(γ) (x, y) in the chassis frame (accepts complex γ)."""
+        f = np.asarray(self.forward, dtype=np.result_type(gamma, float))
+        if self.steer < 0:
+            return f
+        c, s = np.cos(gamma[self.steer]), np.sin(gamma[self.steer])
+        return np.array([c * f[0] - s * f[1], s * f[0] + c * f[1]])
 
 
 @dataclass(frozen=True)
@@ -60,6 +79,7 @@ class RobotDescription:
     link_lengths: tuple[float, ...]
     chassis_height: float
     params: dict[str, float] = field(default_factory=dict)
+    mujoco: bool = False  # <text name="wmm_mujoco" data="yes"/>: also a faithful MuJoCo contact model
 
     @property
     def n(self) -> int:
@@ -152,9 +172,20 @@ def load_description(description: str | Path) -> RobotDescription:
         for k, sname in enumerate(steer):
             if model.jnt_bodyid[joints.index(sname)] in (body, parent):
                 steer_idx = k
+        if steer_idx >= 0:
+            js = joints.index(steer[steer_idx])
+            off = (data.xpos[body] - data.xanchor[js])[:2]
+            if np.linalg.norm(off) > 1e-9:
+                raise ModelError(f"robot file {path}: wheel {jname} is {np.linalg.norm(off):.3f} m off its steering "
+                                 f"axis {steer[steer_idx]}; only centred steerable wheels are modelled")
         center = (data.xpos[body] - origin)[:2]
         wheels.append(Wheel(jname, (float(center[0]), float(center[1])), (float(forward[0]), float(forward[1])),
-                            float(model.geom_size[geoms[0]][0]), steer_idx))
+                            float(model.geom_size[geoms[0]][0]), steer_idx, omni=jname.startswith("wheel_omni")))
+    for sname in steer:
+        axis = data.xaxis[joints.index(sname)]
+        if not np.allclose(axis, [0.0, 0.0, 1.0], atol=1e-9):
+            raise ModelError(f"robot file {path}: steering joint {sname} must turn about +z, its axis is "
+                             f"{np.array2string(axis, precision=3)}")
 
     actuators, act_joints, limits = [], [], []
     for a in range(model.nu):
@@ -182,10 +213,51 @@ def load_description(description: str | Path) -> RobotDescription:
             params["wheelbase"] = float(np.linalg.norm(steer_pos[0]))
         else:
             params["wheelbase"] = float(np.linalg.norm(steer_pos[0] - steer_pos[1]))
+    _check_sliding(path, platform, tuple(wheels), params)
     return RobotDescription(path=path, platform=platform, steer_joints=steer, wheels=tuple(wheels), arm_joints=arm,
                             actuators=tuple(actuators), actuator_joints=tuple(act_joints), ctrl_limit=tuple(limits),
                             arm_base=(float(base[0]), float(base[1])), link_lengths=tuple(lengths),
-                            chassis_height=float(origin[2]), params=params)
+                            chassis_height=float(origin[2]), params=params,
+                            mujoco=_text(model, "wmm_mujoco") == "yes")
+
+
+def sliding_residual(platform: PlatformType, wheel: Wheel, gamma: np.ndarray,
+                     params: dict[str, float]) -> np.ndarray:
+    r"""The sliding (no-slip) constraint of a conventional wheel applied to the columns of Q, b (8).
+
+    .. math::  n(\gamma)^T \left(Q(\gamma) + E c\, b(\gamma)^T\right) \in \mathbb{R}^{1 \times m},
+               \qquad n = E f(\gamma),
+
+    the lateral velocity of the wheel centre c per unit η (E = ẑ ×): zero for every η iff the type's kinematics
+    respect this wheel. Swedish (omni) wheels have no sliding constraint.
+    """
+    Q, b = platform.Q(gamma, params), platform.b(gamma, params)
+    f = wheel.heading(gamma)
+    n = np.array([-f[1], f[0]])
+    cx, cy = wheel.center
+    return n @ (Q + np.outer(np.array([-cy, cx]), b))
+
+
+def _check_sliding(path: Path, platform: PlatformType, wheels: tuple[Wheel, ...], params: dict[str, float]) -> None:
+    """ModelError unless every conventional wheel's sliding constraint holds under Q(γ), b(γ) (8)."""
+    for gamma in (np.zeros(platform.s), np.linspace(-1.1, 0.7, platform.s), np.linspace(0.9, -0.4, platform.s)):
+        for w in wheels:
+            if w.omni:
+                continue
+            res = sliding_residual(platform, w, gamma, params)
+            if np.max(np.abs(res)) > 1e-9:
+                raise ModelError(f"robot file {path}: wheel {w.joint} at ({w.center[0]:.3f}, {w.center[1]:.3f}) m "
+                                 f"would slip sideways under the type ({platform.m},{platform.s}) kinematics "
+                                 f"({platform.name}: see wmm_control/model/platform.py for the layout it assumes)")
+
+
+def _text(model, text_name: str) -> str:
+    """The data of <custom><text name=...>, or "" if absent."""
+    try:
+        idx = _text_id(model, text_name)
+    except KeyError:
+        return ""
+    return model.text_data[model.text_adr[idx]:].split(b"\0", 1)[0].decode()
 
 
 def _text_id(model, text_name: str) -> int:

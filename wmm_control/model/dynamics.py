@@ -13,8 +13,8 @@ slip along its heading f), and the arm rates. Projecting M q̈ + nle(q, q̇) + D
    M_a = S^T M S,\qquad C_a v = S^T (M \dot S v + \mathrm{nle}(q, S v)),\qquad
    D_a = S^T D S,\qquad B_a = S^T E_{act}.
 
-Model (constant) and data (scratch) are kept apart as in Pinocchio. ``scale`` multiplies every mass, inertia
-and damping: the designer's guess D̂ of (26) is this computation with ``model.nominal_scale``.
+Model (constant) and data (scratch) are kept apart as in Pinocchio. ``scale`` multiplies every mass, inertia,
+armature and damping: the designer's guess D̂ of (26) is this computation with ``model.nominal_scale``.
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ class ReducedDynamics:
             I = model.inertias[i]
             model.inertias[i] = pin.Inertia(I.mass * scale, I.lever.copy(), I.inertia * scale)
         model.damping = model.damping * scale
+        model.armature = model.armature * scale  # rotor inertia reflected through the gears
         self._pin = pin
         self.model = model
         self.data = model.createData()

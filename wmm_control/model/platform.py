@@ -11,6 +11,19 @@ The pseudo-velocity vector of (2) is v = [η, γ̇] ∈ R^{m+s}; we take X(q_v) 
 the physically meaningful speed listed per type below (the paper leaves X free).
 
 Frames: body x forward, y left, z up; P_o is the chassis reference point (origin of the chassis body).
+Each type's closed form below assumes a wheel layout; :func:`wmm_control.model.description.load_description`
+checks every conventional wheel's sliding constraint against it, so a robot file that does not match fails:
+
+=====  ===========  =================================================  ===========================
+type   η            wheels (P_o = chassis origin)                      Q(γ), b(γ)
+=====  ===========  =================================================  ===========================
+(3,0)  u_x, u_y, ω  Swedish (omni) wheels only: no sliding constraint  Q = [I₂ 0], b = [0 0 1]
+(2,0)  v, ω         fixed wheels on one axle, P_o at its midpoint      Q = [1 0; 0 0], b = [0 1]
+(2,1)  v, ω         one steered wheel centred at P_o, omni wheels      Q = [cγ 0; sγ 0], b = [0 1]
+(1,1)  v_f (front)  fixed rear axle, P_o at its midpoint, steered      Q = [cγ; 0], b = sγ / L
+                    wheel at (L, 0)
+(1,2)  η            steered wheels at (∓L, 0), γ = [γ_r, γ_f]          see ``_q12``
+=====  ===========  =================================================  ===========================
 
 Which steering angles are outputs (γ¹ ∈ R^{m+s-2}) and which enter the look-ahead vector d (γ² ∈ R^{2-m})
 follows (9)-(10). For (3,0) there is no steering angle for γ¹: the heading φ is the extra output.
@@ -139,14 +152,17 @@ def _b11(g, prm):
 
 
 def _q12(g, prm):
-    # Two steered wheels at ±L on the chassis x axis, P_o midway; η = forward speed of P_o scaled so
-    # that [u_x, u_y, r] = [cos γ1 cos γ2, sin(γ1+γ2)/2, sin(γ1-γ2)/(2L)] η (Campion's Σ(β) / 2L).
+    # Two steered wheels on the chassis x axis, γ = [γ_r, γ_f]: rear at -L, front at +L, P_o midway. The two
+    # sliding constraints -sin γ_i u_x + cos γ_i (u_y ± L ω) = 0 leave the direction (their cross product,
+    # Campion's Σ(β) scaled by -1/2L) [u_x, u_y, ω] = [cos γ_r cos γ_f, sin(γ_r+γ_f)/2, sin(γ_f-γ_r)/(2L)] η.
+    # The front wheel rolls at cos γ_r η, the rear at cos γ_f η: with γ_r = 0, η is the front wheel's speed.
+    # Degenerate at γ_r = γ_f = ±π/2 (the two constraints coincide).
     return np.array([[_c(g[0]) * _c(g[1])], [_s(g[0] + g[1]) / 2.0]], dtype=np.result_type(g, float))
 
 
 def _b12(g, prm):
-    # wheelbase = 2L, the distance between the two steered wheels
-    return np.array([_s(g[0] - g[1]) / prm["wheelbase"]], dtype=np.result_type(g, float))
+    # wheelbase = 2L, the distance between the two steering axes
+    return np.array([_s(g[1] - g[0]) / prm["wheelbase"]], dtype=np.result_type(g, float))
 
 
 PLATFORM_TYPES: dict[tuple[int, int], PlatformType] = {
@@ -157,7 +173,7 @@ PLATFORM_TYPES: dict[tuple[int, int], PlatformType] = {
     (2, 1): PlatformType(2, 1, "one steered wheel", ("v [m/s]", "omega [rad/s]"),
                          _q21, _b21, gamma1=(0,), gamma2=()),
     (1, 1): PlatformType(1, 1, "car-like", ("v_f [m/s]",), _q11, _b11, gamma1=(), gamma2=(0,)),
-    (1, 2): PlatformType(1, 2, "two steered wheels", ("u_x [m/s]",), _q12, _b12, gamma1=(0,), gamma2=(1,)),
+    (1, 2): PlatformType(1, 2, "two steered wheels", ("eta [m/s]",), _q12, _b12, gamma1=(0,), gamma2=(1,)),
 }
 
 

@@ -86,7 +86,13 @@ class ReducedDynamics:
         self.D_full = np.diag(model.damping)
         self.p = desc.p
         self._q0 = pin.neutral(model)
-        self._S_const = self.S(np.zeros(0)) if desc.platform.s == 0 else None  # (2,0), (3,0): S is constant
+        self._il = np.tril_indices(model.nv, -1)
+        # (2,0), (3,0): S, hence D_a and B_a, are constant and Ṡ = 0; cache them.
+        self._S_const = self.S(np.zeros(0)) if desc.platform.s == 0 else None
+        if self._S_const is not None:
+            St = self._S_const.T
+            self._D_a_const = St @ self.D_full @ self._S_const
+            self._B_a_const = St @ self.E_act
 
     # -- velocity basis -----------------------------------------------------------------------------
     def S(self, gamma: np.ndarray) -> np.ndarray:
@@ -139,25 +145,29 @@ class ReducedDynamics:
     # -- dynamics -----------------------------------------------------------------------------------
     def mass_matrix_full(self, qf: np.ndarray) -> np.ndarray:
         """Joint-space mass matrix of the unconstrained multibody (symmetrised CRBA)."""
-        M = self._pin.crba(self.model, self.data, qf)
-        return np.triu(M) + np.triu(M, 1).T
+        M = np.array(self._pin.crba(self.model, self.data, qf))  # CRBA fills the upper triangle
+        M[self._il] = M.T[self._il]
+        return M
 
     def terms(self, q: np.ndarray, v: np.ndarray) -> DynamicsTerms:
         """M_a, C_a v, D_a, B_a of (3)-(5) at (q, v)."""
+        qf = self.q_full(q)
+        M = self.mass_matrix_full(qf)
+        if self._S_const is not None:
+            Sm = self._S_const
+            nle = self._pin.nonLinearEffects(self.model, self.data, qf, Sm @ v)
+            return DynamicsTerms(M_a=Sm.T @ M @ Sm, n_a=Sm.T @ nle, D_a=self._D_a_const, B_a=self._B_a_const)
         s, m = self.desc.platform.s, self.desc.platform.m
         gamma = q[3:3 + s]
-        Sm = self._S_const if self._S_const is not None else self.S(gamma)
-        qf = self.q_full(q)
-        vf = Sm @ v
-        M = self.mass_matrix_full(qf)
-        nle = self._pin.nonLinearEffects(self.model, self.data, qf, vf)
+        Sm = self.S(gamma)
+        nle = self._pin.nonLinearEffects(self.model, self.data, qf, Sm @ v)
         Sdv = self.Sdot_v(gamma, v[m:m + s], v)
         St = Sm.T
         return DynamicsTerms(M_a=St @ M @ Sm, n_a=St @ (M @ Sdv + nle), D_a=St @ self.D_full @ Sm, B_a=St @ self.E_act)
 
     def wheel_rates(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Spin rates [rad/s] of the wheels (description order) for pseudo-velocity v."""
-        Sm = self.S(q[3:3 + self.desc.platform.s])
+        Sm = self._S_const if self._S_const is not None else self.S(q[3:3 + self.desc.platform.s])
         return Sm[self._iv_wheel] @ v
 
     def forward(self, q: np.ndarray, v: np.ndarray, tau_a: np.ndarray, tau_da: np.ndarray) -> np.ndarray:

@@ -1,0 +1,191 @@
+r"""The MuJoCo side of the robot file: compile it for the plant, and map its coordinates to the controller's.
+
+One robot file (MJCF) is simulated by MuJoCo and read by Pinocchio (:mod:`wmm_control.model.dynamics`).
+This module compiles it with the sim's own settings (physics step, actuator limits, the unmodelled payload)
+and holds the index maps between MuJoCo's generalized coordinates and the controller's.
+
+Frames and coordinates (world z up; chassis body origin = P_o, body x forward, y left):
+
+- MuJoCo ``qpos`` of the chassis free joint: [p (world, m), quaternion (w, x, y, z)]; ``qvel``:
+  [ṗ in the **world** frame (m/s), ω in the **body** frame (rad/s)]; hinge joints: angle [rad], rate [rad/s].
+- Pinocchio's free-flyer (the controller's model): ``q_full`` = [p, quaternion (x, y, z, w)], ``v_full`` =
+  [ṗ in the **body** frame, ω in the body frame], joints in Pinocchio's order (matched here by name).
+
+Hence ``qvel = T P v_full`` with P the dof permutation and T = blockdiag(R, I) (R: body → world), and the
+joint-space mass matrices satisfy :math:`M_{pin} = P^T T^T M_{mj} T P` (same kinetic energy).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wmm_control.errors import ConfigError, ModelError
+from wmm_control.model.description import RobotDescription
+
+__all__ = ["MujocoIndex", "compile_model", "pinocchio_maps", "qpos_from_pinocchio", "velocity_map", "PAYLOAD_BODY"]
+
+PAYLOAD_BODY = "wmm_payload"
+
+
+def compile_model(desc: RobotDescription, *, physics_dt: float, payload_mass: float, tau_max: np.ndarray):
+    """The robot file compiled for simulation.
+
+    Parameters
+    ----------
+    desc:
+        The robot description (its ``path`` is the MJCF compiled).
+    physics_dt:
+        MuJoCo's timestep [s] (sim parameter ``physics_dt``); overrides the file's ``<option timestep>``.
+    payload_mass:
+        ``payload.mass`` [kg]: a point mass (zero rotational inertia) added at the end-effector site, welded
+        to the last arm link. The controller's model (Pinocchio, from the unmodified file) does not know it.
+    tau_max:
+        Per actuator |τ| limit [N m] (robot-file actuator order): becomes each motor's ctrlrange.
+    """
+    import mujoco
+
+    try:
+        spec = mujoco.MjSpec.from_file(str(desc.path))
+    except Exception as err:  # mujoco raises ValueError with the parser's message
+        raise ModelError(f"robot file {desc.path}: {err}") from err
+    spec.option.timestep = float(physics_dt)
+    if payload_mass > 0.0:
+        ee_body = _end_effector_body(spec, desc)
+        site = ee_body.sites[0]
+        ee_body.add_body(name=PAYLOAD_BODY, pos=np.array(site.pos, dtype=float), ipos=[0.0, 0.0, 0.0],
+                         mass=float(payload_mass), inertia=[0.0, 0.0, 0.0], explicitinertial=True)
+    try:
+        model = spec.compile()
+    except Exception as err:
+        raise ModelError(f"robot file {desc.path}: MuJoCo cannot compile it for the plant: {err}") from err
+    if model.nu != len(tau_max):
+        raise ModelError(f"robot file {desc.path}: {model.nu} actuators, expected {len(tau_max)}")
+    model.actuator_ctrllimited[:] = 1
+    model.actuator_ctrlrange[:, 0] = -np.asarray(tau_max, dtype=float)
+    model.actuator_ctrlrange[:, 1] = np.asarray(tau_max, dtype=float)
+    return model
+
+
+def _end_effector_body(spec, desc: RobotDescription):
+    """The spec body of the last arm joint (which carries the end-effector site, see description.py)."""
+    joint = spec.joint(desc.arm_joints[-1])
+    body = joint.parent if joint is not None else None
+    if body is None or not body.sites:
+        raise ConfigError(f"payload.mass: robot file {desc.path} has no end-effector site on the last arm body")
+    return body
+
+
+@dataclass(frozen=True)
+class MujocoIndex:
+    """Addresses in MuJoCo's qpos / qvel of the controller's coordinates, and fixed chassis-frame geometry.
+
+    Attributes
+    ----------
+    free_q, free_v:
+        qpos / qvel address of the chassis free joint.
+    arm_q, arm_v:
+        qpos / qvel addresses of the arm joints q_r (description order).
+    wheel_q, wheel_v:
+        qpos / qvel addresses of the wheel spin joints (description order).
+    act_v:
+        qvel (= qfrc_applied) address of each actuator's joint, robot-file actuator order.
+    wheel_center:
+        (n_wheels, 3) wheel centres in the chassis frame [m].
+    wheel_lateral:
+        (n_wheels, 3) unit lateral (axle) direction of each wheel in the chassis frame: ẑ × forward.
+    chassis_body:
+        MuJoCo body id of the chassis.
+    """
+
+    free_q: int
+    free_v: int
+    arm_q: tuple[int, ...]
+    arm_v: tuple[int, ...]
+    wheel_q: tuple[int, ...]
+    wheel_v: tuple[int, ...]
+    act_v: tuple[int, ...]
+    wheel_center: np.ndarray
+    wheel_lateral: np.ndarray
+    chassis_body: int
+
+    @classmethod
+    def build(cls, model, desc: RobotDescription) -> "MujocoIndex":
+        """Read the addresses by joint name (a missing joint is a ModelError)."""
+        import mujoco
+
+        def joint(name: str) -> int:
+            j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if j < 0:
+                raise ModelError(f"{desc.path}: joint {name} not in the MuJoCo model")
+            return j
+
+        free = [j for j in range(model.njnt) if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE)]
+        if len(free) != 1:
+            raise ModelError(f"{desc.path}: expected one free joint (the chassis), found {len(free)}")
+        arm = [joint(n) for n in desc.arm_joints]
+        wheels = [joint(w.joint) for w in desc.wheels]
+        acts = [joint(n) for n in desc.actuator_joints]
+        chassis = int(model.jnt_bodyid[free[0]])
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)  # reference pose: chassis at qpos0 (identity orientation)
+        R0 = data.xmat[chassis].reshape(3, 3)
+        centers = np.array([R0.T @ (data.xpos[model.jnt_bodyid[j]] - data.xpos[chassis]) for j in wheels])
+        lateral = np.array([[-w.forward[1], w.forward[0], 0.0] for w in desc.wheels])
+        return cls(free_q=int(model.jnt_qposadr[free[0]]), free_v=int(model.jnt_dofadr[free[0]]),
+                   arm_q=tuple(int(model.jnt_qposadr[j]) for j in arm),
+                   arm_v=tuple(int(model.jnt_dofadr[j]) for j in arm),
+                   wheel_q=tuple(int(model.jnt_qposadr[j]) for j in wheels),
+                   wheel_v=tuple(int(model.jnt_dofadr[j]) for j in wheels),
+                   act_v=tuple(int(model.jnt_dofadr[j]) for j in acts),
+                   wheel_center=centers, wheel_lateral=lateral, chassis_body=chassis)
+
+
+def pinocchio_maps(model, pin_model) -> tuple[np.ndarray, np.ndarray]:
+    """Index maps Pinocchio → MuJoCo: (qpos index of each Pinocchio q entry beyond the free-flyer,
+    qvel index of each Pinocchio v entry); matched by joint name, free-flyer first.
+
+    Returns
+    -------
+    iq:
+        ``qpos[iq[k]] = q_full[k]`` for the hinge entries k ≥ 7 (entries 0..6 are the free-flyer; −1 there).
+    iv:
+        ``P`` as an index array: qvel dof ``iv[k]`` is Pinocchio's velocity entry k.
+    """
+    import mujoco
+
+    iq = -np.ones(pin_model.nq, dtype=int)
+    iv = -np.ones(pin_model.nv, dtype=int)
+    iv[0:6] = np.arange(6)
+    names = list(pin_model.names)
+    for j in range(model.njnt):
+        if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE):
+            continue
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+        if name not in names:
+            raise ModelError(f"joint {name} is in the MuJoCo model but not in Pinocchio's")
+        pj = names.index(name)
+        iq[pin_model.idx_qs[pj]] = model.jnt_qposadr[j]
+        iv[pin_model.idx_vs[pj]] = model.jnt_dofadr[j]
+    return iq, iv
+
+
+def qpos_from_pinocchio(q_full: np.ndarray, iq: np.ndarray, nq: int) -> np.ndarray:
+    """MuJoCo qpos of a Pinocchio configuration (quaternion x y z w → w x y z)."""
+    qpos = np.zeros(nq)
+    qpos[0:3] = q_full[0:3]
+    qpos[3] = q_full[6]
+    qpos[4:7] = q_full[3:6]
+    for k in range(7, len(q_full)):
+        qpos[iq[k]] = q_full[k]
+    return qpos
+
+
+def velocity_map(R: np.ndarray, iv: np.ndarray, nv: int) -> np.ndarray:
+    """The matrix T P with qvel = T P v_full (Pinocchio free-flyer velocity is body-frame, MuJoCo's linear
+    part world-frame; R: chassis body → world)."""
+    TP = np.zeros((nv, len(iv)))
+    TP[iv, np.arange(len(iv))] = 1.0
+    TP[0:3, 0:3] = R
+    return TP

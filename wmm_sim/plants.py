@@ -27,6 +27,16 @@ def make_plant(sim_params: dict):
         robot = build_robot(desc_path, [0.0] * load_description(desc_path).n)
         return IdealPlant(robot, sim_params)
     if kind == "mujoco":
+        from wmm_control.model.description import load_description
+
+        # Rule: a robot file is simulated by MuJoCo only if it says it is a faithful contact model,
+        # <custom><text name="wmm_mujoco" data="yes"/></custom>; the others (e.g. omni wheels without
+        # rollers) are kinematic/inertial descriptions for the exact-model plant only.
+        desc = load_description(sim_params["model.description"])
+        if not desc.mujoco:
+            m, s = desc.platform.m, desc.platform.s
+            raise ConfigError(f"no MuJoCo model for type ({m},{s}): {desc.path.name} is not marked as one "
+                              f"(<custom><text name=\"wmm_mujoco\" data=\"yes\"/>); use plant: ideal")
         try:
             from wmm_sim.plant import MujocoPlant
         except ImportError as err:

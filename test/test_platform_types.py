@@ -291,13 +291,18 @@ def test_a_layout_that_does_not_fit_the_type_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("key", ["3_0", "2_1", "1_1", "1_2"])
-def test_mujoco_plant_refused_for_types_without_a_mujoco_model(key):
-    """`plant: mujoco` on a robot file not marked wmm_mujoco = yes → ConfigError naming the type."""
+def test_mujoco_plant_refused_for_types_without_a_mujoco_model(key, tmp_path):
+    """`plant: mujoco` on a robot file not marked wmm_mujoco = yes → ConfigError naming the type. Every shipped
+    file is marked now (test_mujoco_types.py), so the check runs on a copy with the mark removed."""
+    src = load_description(f"wmm_{key}.xml").path.read_text()
+    path = tmp_path / f"wmm_{key}_unmarked.xml"
+    path.write_text(re.sub(r'\s*<text name="wmm_mujoco" data="yes"/>[^\n]*', "", src))
     scn = load_scenario(f"type_{key}.yaml", ["sim.plant=mujoco"])
+    scn.sim["model.description"] = str(path)
     m, s = key.split("_")
     with pytest.raises(ConfigError, match=re.escape(f"no MuJoCo model for type ({m},{s})")):
         make_plant(scn.sim)
-    assert load_description("wmm_2_0.xml").mujoco and not load_description(f"wmm_{key}.xml").mujoco
+    assert load_description(f"wmm_{key}.xml").mujoco and not load_description(path).mujoco
 
 
 @pytest.mark.parametrize("key", TYPES)

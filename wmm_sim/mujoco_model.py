@@ -13,6 +13,10 @@ Frames and coordinates (world z up; chassis body origin = P_o, body x forward, y
 
 Hence ``qvel = T P v_full`` with P the dof permutation and T = blockdiag(R, I) (R: body → world), and the
 joint-space mass matrices satisfy :math:`M_{pin} = P^T T^T M_{mj} T P` (same kinetic energy).
+
+The controller's η is not a MuJoCo coordinate: the chassis is free, so its planar twist ξ = [u_x, u_y, φ̇]
+(u: body-frame velocity of P_o) has 3 entries and η ∈ R^m only m. :class:`TwistProjection` maps ξ to η by
+the no-slip least-squares projection onto the type's basis A(γ) = [Q(γ); bᵀ(γ)] of (8).
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ import numpy as np
 from wmm_control.errors import ConfigError, ModelError
 from wmm_control.model.description import RobotDescription
 
-__all__ = ["MujocoIndex", "compile_model", "pinocchio_maps", "qpos_from_pinocchio", "velocity_map", "PAYLOAD_BODY"]
+__all__ = ["MujocoIndex", "TwistProjection", "compile_model", "pinocchio_maps", "qpos_from_pinocchio", "velocity_map",
+           "PAYLOAD_BODY"]
 
 PAYLOAD_BODY = "wmm_payload"
 
@@ -85,6 +90,8 @@ class MujocoIndex:
     ----------
     free_q, free_v:
         qpos / qvel address of the chassis free joint.
+    steer_q, steer_v:
+        qpos / qvel addresses of the steering joints γ (description order; empty for s = 0).
     arm_q, arm_v:
         qpos / qvel addresses of the arm joints q_r (description order).
     wheel_q, wheel_v:
@@ -93,21 +100,20 @@ class MujocoIndex:
         qvel (= qfrc_applied) address of each actuator's joint, robot-file actuator order.
     wheel_center:
         (n_wheels, 3) wheel centres in the chassis frame [m].
-    wheel_lateral:
-        (n_wheels, 3) unit lateral (axle) direction of each wheel in the chassis frame: ẑ × forward.
     chassis_body:
         MuJoCo body id of the chassis.
     """
 
     free_q: int
     free_v: int
+    steer_q: tuple[int, ...]
+    steer_v: tuple[int, ...]
     arm_q: tuple[int, ...]
     arm_v: tuple[int, ...]
     wheel_q: tuple[int, ...]
     wheel_v: tuple[int, ...]
     act_v: tuple[int, ...]
     wheel_center: np.ndarray
-    wheel_lateral: np.ndarray
     chassis_body: int
 
     @classmethod
@@ -124,6 +130,7 @@ class MujocoIndex:
         free = [j for j in range(model.njnt) if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE)]
         if len(free) != 1:
             raise ModelError(f"{desc.path}: expected one free joint (the chassis), found {len(free)}")
+        steer = [joint(n) for n in desc.steer_joints]
         arm = [joint(n) for n in desc.arm_joints]
         wheels = [joint(w.joint) for w in desc.wheels]
         acts = [joint(n) for n in desc.actuator_joints]
@@ -132,14 +139,15 @@ class MujocoIndex:
         mujoco.mj_kinematics(model, data)  # reference pose: chassis at qpos0 (identity orientation)
         R0 = data.xmat[chassis].reshape(3, 3)
         centers = np.array([R0.T @ (data.xpos[model.jnt_bodyid[j]] - data.xpos[chassis]) for j in wheels])
-        lateral = np.array([[-w.forward[1], w.forward[0], 0.0] for w in desc.wheels])
         return cls(free_q=int(model.jnt_qposadr[free[0]]), free_v=int(model.jnt_dofadr[free[0]]),
+                   steer_q=tuple(int(model.jnt_qposadr[j]) for j in steer),
+                   steer_v=tuple(int(model.jnt_dofadr[j]) for j in steer),
                    arm_q=tuple(int(model.jnt_qposadr[j]) for j in arm),
                    arm_v=tuple(int(model.jnt_dofadr[j]) for j in arm),
                    wheel_q=tuple(int(model.jnt_qposadr[j]) for j in wheels),
                    wheel_v=tuple(int(model.jnt_dofadr[j]) for j in wheels),
                    act_v=tuple(int(model.jnt_dofadr[j]) for j in acts),
-                   wheel_center=centers, wheel_lateral=lateral, chassis_body=chassis)
+                   wheel_center=centers, chassis_body=chassis)
 
 
 def pinocchio_maps(model, pin_model) -> tuple[np.ndarray, np.ndarray]:
@@ -189,3 +197,72 @@ def velocity_map(R: np.ndarray, iv: np.ndarray, nv: int) -> np.ndarray:
     TP[iv, np.arange(len(iv))] = 1.0
     TP[0:3, 0:3] = R
     return TP
+
+
+class TwistProjection:
+    r"""η from the chassis twist: the no-slip least-squares projection onto the type's basis (8).
+
+    Without slip the planar twist ξ = [u_x, u_y, φ̇] of the chassis (u [m/s]: velocity of P_o in the chassis
+    frame, φ̇ [rad/s]: yaw rate) lies in the range of A(γ) = [Q(γ); bᵀ(γ)] ∈ R^{3×m}: ξ = A(γ) η. MuJoCo's wheels
+    slip a little, so ξ is in general not in that range; the read-out takes the η whose rigid motion best
+    matches the measured one at the wheel centres c_w (the points where the no-slip constraints act):
+
+    .. math::
+       \eta = \arg\min_\eta \sum_w \lVert W_w (\xi - A(\gamma)\eta) \rVert^2
+             = (A^T G A)^{-1} A^T G\, \xi =: P(\gamma)\, \xi,
+       \qquad W_w = \begin{bmatrix} 1 & 0 & -c_{w,y} \\ 0 & 1 & c_{w,x} \end{bmatrix},
+       \quad G = \sum_w W_w^T W_w,
+
+    i.e. the least-squares fit in the metric of the wheel-centre velocities [m/s] (consistent units; G is
+    positive definite for two or more distinct wheel centres). P(γ) A(γ) = I, so a no-slip twist reads back
+    exactly (ξ = A η ⇒ P ξ = η) whatever the metric. For (2,0) and (3,0) P is constant (for (2,0): η = [u_x, φ̇],
+    the lateral slip u_y drops out); for the steered types it depends on γ and is evaluated at the measured γ.
+    """
+
+    def __init__(self, desc: RobotDescription):
+        self._platform, self._params = desc.platform, desc.params
+        G = np.zeros((3, 3))
+        for w in desc.wheels:
+            cx, cy = w.center
+            W = np.array([[1.0, 0.0, -cy], [0.0, 1.0, cx]])
+            G += W.T @ W
+        if np.linalg.cond(G) > 1e12:
+            raise ModelError(f"{desc.path}: the wheel centres do not fix a planar twist (need two distinct ones)")
+        self.G = G
+        self._G_rows = G.tolist()
+        self.m, self.s = desc.platform.m, desc.platform.s
+        self._P_const = None
+        if self.s == 0:
+            self._P_const = self.P(np.zeros(0))
+
+    def A(self, gamma: np.ndarray) -> np.ndarray:
+        """A(γ) = [Q(γ); bᵀ(γ)] (3×m): ξ = A η without slip (accepts complex γ)."""
+        return np.vstack([self._platform.Q(gamma, self._params), self._platform.b(gamma, self._params)])
+
+    def P(self, gamma: np.ndarray) -> np.ndarray:
+        """P(γ) = (AᵀGA)⁻¹AᵀG (m×3), a left inverse of A(γ) (accepts complex γ)."""
+        if self._P_const is not None:
+            return self._P_const
+        A = self.A(gamma)
+        AtG = A.T @ self.G
+        return np.linalg.solve(AtG @ A, AtG)
+
+    def rows(self, A: list[list[float]]) -> list[list[float]]:
+        """P = (AᵀGA)⁻¹AᵀG as nested lists from A(γ) as nested lists (3×m): the read-out's fast path for
+        m ≤ 2 (plain floats, no array overhead); the same numbers as :meth:`P` to rounding."""
+        G, m = self._G_rows, len(A[0])
+        AtG = [[A[0][i] * G[0][j] + A[1][i] * G[1][j] + A[2][i] * G[2][j] for j in range(3)] for i in range(m)]
+        N = [[AtG[i][0] * A[0][j] + AtG[i][1] * A[1][j] + AtG[i][2] * A[2][j] for j in range(m)] for i in range(m)]
+        if m == 1:
+            return [[x / N[0][0] for x in AtG[0]]]
+        if m == 2:
+            det = N[0][0] * N[1][1] - N[0][1] * N[1][0]
+            inv = ((N[1][1] / det, -N[0][1] / det), (-N[1][0] / det, N[0][0] / det))
+            return [[inv[i][0] * AtG[0][j] + inv[i][1] * AtG[1][j] for j in range(3)] for i in range(2)]
+        return np.linalg.solve(np.array(N), np.array(AtG)).tolist()
+
+    def dP(self, gamma: np.ndarray) -> np.ndarray:
+        """∂P/∂γ_k stacked as (s, m, 3) (complex step, exact to rounding)."""
+        from wmm_control.model.platform import _complex_step
+
+        return _complex_step(self.P, np.asarray(gamma, dtype=float))

@@ -2,28 +2,32 @@ r"""MuJoCo plant: the robot file simulated with contacts, behind the same contra
 
 The chassis is a free body on a plane; the wheels roll on it through frictional contact (no kinematic
 constraint: the no-slip assumption of (1)-(2) holds only as well as friction makes it hold, see
-``extra_metrics()['lateral_slip_rms']``); the caster is a frictionless sphere; the arm joints are hinges.
-Motors: one ``<motor>`` per actuator, ctrlrange ±``limits.torque``.
+``extra_metrics()``); casters are frictionless spheres; steering and arm joints are hinges. A Swedish (omni)
+wheel touches the floor through an anisotropic-friction contact pair (friction along its rolling direction,
+none along its axle: ideal free rollers, see the robot files). Motors: one ``<motor>`` per actuator,
+ctrlrange ±``limits.torque``. Every type (m, s) whose robot file is marked ``wmm_mujoco`` runs here.
 
 Read-out, in the controller's coordinates (:mod:`wmm_control.model.kinematics`), after every control period:
 
-- q = [x, y, φ, q_r]: (x, y) [m] the world position of P_o (chassis body origin, axle midpoint at
-  wheel-centre height), φ [rad] the chassis yaw (Z-Y-X Euler, kept continuous: not wrapped to ±π),
-  q_r [rad] the arm joint angles;
-- v = [η, q̇_r]: η = pinv([Q; bᵀ]) [u_x, u_y, φ̇] with u the body-frame velocity of P_o; for (2,0) that is
-  η = [v, ω], v [m/s] = forward speed of P_o along the chassis x axis, ω = φ̇ [rad/s] the yaw rate;
-  q̇_r [rad/s] the arm joint rates;
+- q = [x, y, φ, γ, q_r]: (x, y) [m] the world position of P_o (chassis body origin, at wheel-centre height),
+  φ [rad] the chassis yaw (Z-Y-X Euler, kept continuous: not wrapped to ±π), γ [rad] the steering joint
+  angles (``steer_*``, file order), q_r [rad] the arm joint angles;
+- v = [η, γ̇, q̇_r]: η = P(γ) ξ, the no-slip least-squares projection
+  (:class:`wmm_sim.mujoco_model.TwistProjection`) of the chassis twist ξ = [u_x, u_y, φ̇] (u [m/s] the
+  velocity of P_o in the chassis frame, φ̇ [rad/s] the yaw rate) onto the type's basis A(γ) = [Q(γ); bᵀ(γ)]
+  of (8); exact (P A = I) when the wheels do not slip. For (2,0): η = [v, ω], v = u_x the forward speed of
+  P_o, ω = φ̇. γ̇, q̇_r [rad/s] are the steering and arm joint rates;
 - wheel_angles [rad]: wheel spin angles, description order, 0 at reset.
 
 Timing: MuJoCo steps ``physics_dt`` (the model's timestep is set from it); one ``step(tau)`` holds τ for
 ``dt = n_sub · physics_dt`` (a dt that is not a whole multiple is refused, as dm_control does).
 
 The paper's disturbance τ_da (4) acts in pseudo-velocity space as in (3): M_a v̇ = B_a τ_a − … − τ_da.
-Generalized forces f on the actuated joints enter (3) as B_a f (B_a = Sᵀ E_act), so the plant applies
+Generalized forces f on the actuated joints enter (3) as B_a f (B_a(γ) = S(γ)ᵀ E_act), so the plant applies
 
-.. math::  f_{act} = -B_a^{-1}\, \tau_{da}(t, v)
+.. math::  f_{act} = -B_a^{-1}(\gamma)\, \tau_{da}(t, v)
 
-through ``qfrc_applied``, re-evaluated at every physics step from the current (t, v). B_a is the plant
+through ``qfrc_applied``, re-evaluated at every physics step from the current (t, γ, v). B_a is the plant
 robot's (constant for s = 0). τ_a is saturated to ±limits.torque; τ_da is not (it is external).
 """
 
@@ -36,11 +40,11 @@ import numpy as np
 from wmm_control.errors import ConfigError, ModelError, PlantError
 from wmm_control.model.robot import build_robot
 from wmm_sim.disturbance import Disturbance
-from wmm_sim.mujoco_model import MujocoIndex, compile_model
+from wmm_sim.mujoco_model import MujocoIndex, TwistProjection, compile_model
 
 __all__ = ["MujocoPlant", "SETTLE_S"]
 
-SETTLE_S = 0.3  # [s] of zero-torque physics before t = 0, so the wheels and caster rest on the floor
+SETTLE_S = 0.3  # [s] of zero-torque physics before t = 0, so the wheels and casters rest on the floor
 _TWO_PI = 2.0 * math.pi
 
 
@@ -64,9 +68,6 @@ class MujocoPlant:
         desc_path = sim_params["model.description"]
         robot = build_robot(desc_path, [0.0] * _n_arm(desc_path))  # θ_d does not matter for the plant
         desc = robot.desc
-        if desc.platform.s != 0:
-            raise ConfigError(f"plant: mujoco supports platforms without steering (s = 0); "
-                              f"{desc.path.name} is type ({desc.platform.m},{desc.platform.s})")
         self.robot = robot
         self.dt = float(sim_params["dt"])
         self.physics_dt = float(sim_params["physics_dt"])
@@ -89,21 +90,30 @@ class MujocoPlant:
                                    tau_max=self.tau_max)
         self.data = mujoco.MjData(self.model)
         self.index = idx = MujocoIndex.build(self.model, desc)
-        p = desc.p
+        p, self._m, self._s = desc.p, desc.platform.m, desc.platform.s
 
-        # τ_da → joint forces (3): f_act = −B_a⁻¹ τ_da, B_a constant for s = 0.
-        B_a = robot.dynamics.terms(q0, np.zeros(p)).B_a
+        # η = P(γ) [u_x, u_y, φ̇] (exact when there is no slip) and τ_da → joint forces (3): f_act = −B_a⁻¹(γ) τ_da.
+        # Both constant for s = 0; for s > 0 evaluated from one Q(γ), b(γ) per state (see _gamma_maps).
+        self.projection = TwistProjection(desc)
+        self._B_a_wheels = [(a, w) for a, j in enumerate(desc.actuator_joints) for w in desc.wheels if w.joint == j]
+        self._B_a_units = np.array(robot.dynamics.S(np.zeros(self._s)).T @ robot.dynamics.E_act)  # steer / arm entries
+        for a, _ in self._B_a_wheels:
+            self._B_a_units[:, a] = 0.0
+        self._maps_key, self._maps = None, None
+        B_a = self.B_a(q0[3:3 + self._s])
         if np.linalg.cond(B_a) > 1e12:
-            raise ModelError(f"{desc.path}: B_a is singular; the disturbance cannot be mapped to the actuators")
-        self._f_of_tau_d = -np.linalg.inv(B_a)
-        # η from the body twist [u_x, u_y, φ̇]: η = pinv([Q; bᵀ]) [u_x, u_y, φ̇] (exact when there is no slip).
-        A = np.vstack([desc.platform.Q(np.zeros(0), desc.params), desc.platform.b(np.zeros(0), desc.params)])
-        self._eta_rows = np.linalg.pinv(A).tolist()
+            raise ModelError(f"{desc.path}: B_a is singular at q0; the disturbance cannot be mapped to the actuators")
+        self._maps_const = None
+        if self._s == 0:
+            self._maps_const = (self.projection.P(np.zeros(0)).tolist(), -np.linalg.inv(B_a))
         self._fq, self._fv = idx.free_q, idx.free_v
+        self._steer_q, self._steer_v = list(idx.steer_q), list(idx.steer_v)
         self._arm_q, self._arm_v = list(idx.arm_q), list(idx.arm_v)
-        self._wheel_q = list(idx.wheel_q)
+        self._wheel_q, self._wheel_v = list(idx.wheel_q), list(idx.wheel_v)
         self._act_v = np.array(idx.act_v)
-        self._wheels = [(tuple(c), tuple(a)) for c, a in zip(idx.wheel_center.tolist(), idx.wheel_lateral.tolist())]
+        # per wheel: centre (chassis frame), heading f at γ = 0, steering index or -1, radius, omni
+        self._wheels = [(tuple(c), tuple(w.forward), w.steer, w.radius, w.omni)
+                        for c, w in zip(idx.wheel_center.tolist(), desc.wheels)]
         self._zero_p = np.zeros(p)
         self._neg_tau_max = -self.tau_max
 
@@ -116,10 +126,10 @@ class MujocoPlant:
 
     # -- start-up -----------------------------------------------------------------------------------
     def _settle(self) -> None:
-        """Rest the robot on its wheels and caster at q0, deterministically.
+        """Rest the robot on its wheels and casters at q0, deterministically.
 
         Zero-torque physics for SETTLE_S from the robot file's wheel-centre height; then the planar
-        coordinates (x, y, φ, q_r) are put back to q0 exactly, wheel angles and velocities to zero, time to 0.
+        coordinates (x, y, φ, γ, q_r) are put back to q0 exactly, wheel angles and velocities to zero, time to 0.
         The settled height and tilt (contact penetration, a few µm and µrad) are kept, in ``_z`` / ``_tilt``.
         """
         mj, model, data, q0 = self._mj, self.model, self.data, self.q0
@@ -140,20 +150,21 @@ class MujocoPlant:
         mj.mj_forward(model, data)
 
     def _write_pose(self, q: np.ndarray, *, z: float, tilt: np.ndarray) -> None:
-        """qpos at the controller's q: P_o = (x, y, z), orientation yaw(φ) ⊗ tilt, arm = q_r, wheels = 0."""
-        data, fq = self.data, self._fq
+        """qpos at the controller's q: P_o = (x, y, z), orientation yaw(φ) ⊗ tilt, γ, q_r, wheels = 0."""
+        data, fq, s = self.data, self._fq, self._s
         data.qpos[fq:fq + 3] = (q[0], q[1], z)
         quat = np.empty(4)
         self._mj.mju_mulQuat(quat, np.array([math.cos(q[2] / 2), 0.0, 0.0, math.sin(q[2] / 2)]), tilt)
         data.qpos[fq + 3:fq + 7] = quat
-        data.qpos[self._arm_q] = q[3:]
+        data.qpos[self._steer_q] = q[3:3 + s]
+        data.qpos[self._arm_q] = q[3 + s:]
         data.qpos[self._wheel_q] = 0.0
 
     def reset(self, *, q: np.ndarray | None = None, v: np.ndarray | None = None) -> None:
         """Back to the settled start at t = 0 (bitwise the same state every time; MuJoCo warnings cleared).
 
-        ``q`` (default q0) places the robot at another planar pose with the settled height and tilt;
-        ``v`` (default 0) gives it the rolling velocity v = [η, q̇_r] with no slip (wheel rates from S).
+        ``q`` (default q0) places the robot at another pose [x, y, φ, γ, q_r] with the settled height and tilt;
+        ``v`` (default 0) gives it the rolling velocity v = [η, γ̇, q̇_r] with no slip (wheel rates from S(γ)).
         """
         mj, model, data = self._mj, self.model, self.data
         mj.mj_setState(model, data, self._state0, mj.mjtState.mjSTATE_INTEGRATION)
@@ -170,15 +181,15 @@ class MujocoPlant:
         self._k = 0
         self.t = 0.0
         self._phi = float(self.q0[2] if q is None else q[2])
-        self._slip_sq, self._slip_n = 0.0, 0
+        self._lat_sq, self._lat_n, self._roll_sq, self._roll_n = 0.0, 0, 0.0, 0
         self._readout()
 
     def _write_rolling_velocity(self, q: np.ndarray, v: np.ndarray) -> None:
-        """qvel of the no-slip motion with pseudo-velocity v at q (body twist [Q η, 0; 0, 0, bᵀη])."""
-        desc, data, fv = self.robot.desc, self.data, self._fv
-        m = desc.platform.m
-        Q = desc.platform.Q(np.zeros(0), desc.params)
-        b = desc.platform.b(np.zeros(0), desc.params)
+        """qvel of the no-slip motion with pseudo-velocity v at q (body twist [Q(γ) η, 0; 0, 0, bᵀ(γ) η])."""
+        desc, data, fv, m, s = self.robot.desc, self.data, self._fv, self._m, self._s
+        gamma = q[3:3 + s]
+        Q = desc.platform.Q(gamma, desc.params)
+        b = desc.platform.b(gamma, desc.params)
         u_body = np.array([*(Q @ v[:m]), 0.0])
         R = np.empty(9)
         self._mj.mju_quat2Mat(R, data.qpos[self._fq + 3:self._fq + 7])
@@ -186,8 +197,9 @@ class MujocoPlant:
         data.qvel[:] = 0.0
         data.qvel[fv:fv + 3] = R @ u_body  # world-frame linear velocity
         data.qvel[fv + 3:fv + 6] = R.T @ np.array([0.0, 0.0, float(b @ v[:m])])  # body-frame angular velocity
-        data.qvel[self._arm_v] = v[m:]
-        data.qvel[list(self.index.wheel_v)] = self.robot.dynamics.wheel_rates(q, v)
+        data.qvel[self._steer_v] = v[m:m + s]
+        data.qvel[self._arm_v] = v[m + s:]
+        data.qvel[self._wheel_v] = self.robot.dynamics.wheel_rates(q, v)
 
     # -- stepping -----------------------------------------------------------------------------------
     def step(self, tau: np.ndarray) -> np.ndarray:
@@ -199,9 +211,10 @@ class MujocoPlant:
         tau = np.minimum(np.maximum(tau, self._neg_tau_max), self.tau_max)
         data.ctrl[:] = tau
         if self.disturbance.enabled:
-            k0, h, act_v = self._k * self.n_sub, self.physics_dt, self._act_v
+            k0, h, act_v, sq = self._k * self.n_sub, self.physics_dt, self._act_v, self._steer_q
             for i in range(self.n_sub):  # τ_da(t, v) re-evaluated at every physics step
-                data.qfrc_applied[act_v] = self.disturbance_forces((k0 + i) * h, self._velocity())  # (3)
+                gamma = data.qpos[sq]
+                data.qfrc_applied[act_v] = self.disturbance_forces((k0 + i) * h, self._velocity(), gamma=gamma)  # (3)
                 mj.mj_step(model, data)
         else:
             mj.mj_step(model, data, self.n_sub)
@@ -229,19 +242,52 @@ class MujocoPlant:
         return x, y, math.atan2(r10, r00), u, (wx, wy, wz), phi_dot
 
     def _velocity(self) -> np.ndarray:
-        """v = [η, q̇_r] only (the lean part of the read-out, for the disturbance at every physics step)."""
+        """v = [η, γ̇, q̇_r] only (the lean part of the read-out, for the disturbance at every physics step)."""
         fq, fv = self._fq, self._fv
-        w, a, b, c = self.data.qpos[fq + 3:fq + 7].tolist()
+        qp = self.data.qpos
+        w, a, b, c = qp[fq + 3:fq + 7].tolist()
         qv = self.data.qvel.tolist()
         vx, vy, vz, _, wy, wz = qv[fv:fv + 6]
         r21, r22 = 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)
         u = ((1 - 2 * (b * b + c * c)) * vx + 2 * (a * b + w * c) * vy + 2 * (a * c - w * b) * vz,
              2 * (a * b - w * c) * vx + (1 - 2 * (a * a + c * c)) * vy + r21 * vz)
         phi_dot = (wy * r21 + wz * r22) / (r21 * r21 + r22 * r22)
-        return np.array(self._eta(u, phi_dot) + [qv[j] for j in self._arm_v])
+        gamma = qp[self._steer_q].tolist()
+        return np.array(self._eta(gamma, u, phi_dot) + [qv[j] for j in self._steer_v] + [qv[j] for j in self._arm_v])
 
-    def _eta(self, u, phi_dot) -> list[float]:
-        return [r[0] * u[0] + r[1] * u[1] + r[2] * phi_dot for r in self._eta_rows]
+    def _eta(self, gamma, u, phi_dot) -> list[float]:
+        """η = P(γ) [u_x, u_y, φ̇] (the no-slip least-squares projection, see TwistProjection)."""
+        rows = self._gamma_maps(gamma)[0]
+        return [r[0] * u[0] + r[1] * u[1] + r[2] * phi_dot for r in rows]
+
+    def _gamma_maps(self, gamma) -> tuple[list[list[float]], np.ndarray]:
+        """(P(γ) as nested lists, −B_a⁻¹(γ)) at the steering angles γ (None or any for s = 0); the last γ's
+        pair is cached, so the read-out and the next physics step's disturbance share one evaluation."""
+        if self._maps_const is not None:
+            return self._maps_const
+        key = tuple(float(g) for g in gamma)
+        if key != self._maps_key:
+            desc, g = self.robot.desc, np.array(key)
+            Q, b = desc.platform.Q(g, desc.params), desc.platform.b(g, desc.params)
+            rows = self.projection.rows([*Q.tolist(), b.tolist()])
+            try:
+                F = -np.linalg.inv(self._B_a_of(g, Q, b))
+            except np.linalg.LinAlgError as err:
+                raise PlantError(f"mujoco plant: B_a(γ) is singular at γ = {list(key)} (t = {self.t:.4f} s); "
+                                 f"the disturbance cannot be mapped to the actuators") from err
+            self._maps_key, self._maps = key, (rows, F)
+        return self._maps
+
+    def _B_a_of(self, gamma: np.ndarray, Q: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """B_a(γ) = S(γ)ᵀ E_act (5): the actuated rows of S; a driven wheel's is its spin rate per unit η,
+        f(γ)ᵀ(Q + (ẑ × c) bᵀ) / r (as in ReducedDynamics.S), steering and arm rows are unit vectors."""
+        B_a = self._B_a_units.copy()
+        m = self._m
+        for a, w in self._B_a_wheels:
+            f = w.heading(gamma)
+            cx, cy = w.center
+            B_a[:m, a] = (f @ (Q + np.outer(np.array([-cy, cx]), b))) / w.radius
+        return B_a
 
     def _readout(self) -> None:
         """Update q, v, wheel_angles and the slip statistics from the MuJoCo state."""
@@ -249,18 +295,28 @@ class MujocoPlant:
         x, y, yaw, u, w, phi_dot = self._twist(qp, qv)
         phi = yaw + _TWO_PI * round((self._phi - yaw) / _TWO_PI)  # continuous heading
         self._phi = phi
-        q = [x, y, phi] + [qp[i] for i in self._arm_q]
-        v = self._eta(u, phi_dot) + [qv[i] for i in self._arm_v]
+        gamma = [qp[i] for i in self._steer_q]
+        q = [x, y, phi] + gamma + [qp[i] for i in self._arm_q]
+        v = (self._eta(gamma, u, phi_dot) + [qv[i] for i in self._steer_v]
+             + [qv[i] for i in self._arm_v])
         if not math.isfinite(sum(q) + sum(v)):  # any NaN or ±inf makes the sum non-finite
             raise PlantError(f"mujoco plant: the state became non-finite at t = {self.t:.4f} s "
                              f"(q = {q}, v = {v})")
         self.q, self.v = np.array(q), np.array(v)  # fresh arrays: callers may keep them
         self.wheel_angles = np.array([qp[i] for i in self._wheel_q])
-        for (cx, cy, cz), (lx, ly, _) in self._wheels:
-            # wheel-centre velocity in the chassis frame u + ω × c, along the axle (lateral slip) [m/s]
-            lat = lx * (u[0] + w[1] * cz - w[2] * cy) + ly * (u[1] + w[2] * cx - w[0] * cz)
-            self._slip_sq += lat * lat
-            self._slip_n += 1
+        for ((cx, cy, cz), (fx, fy), k, r, omni), iv in zip(self._wheels, self._wheel_v):
+            if k >= 0:  # steered wheel: heading f(γ) = Rot(γ_k) f(0)
+                cg, sg = math.cos(gamma[k]), math.sin(gamma[k])
+                fx, fy = cg * fx - sg * fy, sg * fx + cg * fy
+            # wheel-centre velocity in the chassis frame, u + ω × c [m/s]
+            vcx, vcy = u[0] + w[1] * cz - w[2] * cy, u[1] + w[2] * cx - w[0] * cz
+            roll = fx * vcx + fy * vcy - r * qv[iv]  # contact point's velocity along f (rolling slip)
+            self._roll_sq += roll * roll
+            self._roll_n += 1
+            if not omni:  # across the wheel, n = ẑ × f (lateral slip; an omni wheel's rollers allow it)
+                lat = fx * vcy - fy * vcx
+                self._lat_sq += lat * lat
+                self._lat_n += 1
 
     def _check_warnings(self, when: str) -> None:
         """Any MuJoCo warning (bad qacc → MuJoCo silently resets the state, contact buffer full, …) is an
@@ -274,16 +330,26 @@ class MujocoPlant:
                              f"no longer valid (check torques, physics_dt and the robot file)")
 
     # -- diagnostics (tests, model-vs-plant studies) -------------------------------------------------
-    def disturbance_forces(self, t: float, v: np.ndarray) -> np.ndarray:
-        """Joint forces f_act = −B_a⁻¹ τ_da(t, v) [N m] (actuator order) that make τ_da enter as in (3)."""
-        return self._f_of_tau_d @ self.disturbance(t, np.asarray(v, dtype=float))
+    def B_a(self, gamma: np.ndarray) -> np.ndarray:
+        """B_a(γ) = S(γ)ᵀ E_act (5) of the plant robot: how joint forces on the actuated joints enter (3)."""
+        desc, g = self.robot.desc, np.asarray(gamma, dtype=float)
+        return self._B_a_of(g, desc.platform.Q(g, desc.params), desc.platform.b(g, desc.params))
+
+    def disturbance_forces(self, t: float, v: np.ndarray, *, gamma: np.ndarray | None = None) -> np.ndarray:
+        """Joint forces f_act = −B_a⁻¹(γ) τ_da(t, v) [N m] (actuator order) that make τ_da enter as in (3).
+
+        ``gamma`` defaults to the last read-out's γ (irrelevant for s = 0)."""
+        if gamma is None:
+            gamma = self.q[3:3 + self._s]
+        return self._gamma_maps(gamma)[1] @ self.disturbance(t, np.asarray(v, dtype=float))
 
     def acceleration(self, tau: np.ndarray, *, disturbance: bool = True) -> np.ndarray:
         r"""MuJoCo's instantaneous v̇ [m/s², rad/s², …] at the current state under the saturated ``tau``
         (and τ_da(t, v) if ``disturbance``), in the controller's coordinates; does not advance the state.
 
         From qacc: u̇ = Rᵀ p̈ − ω × u (body-frame acceleration of P_o), φ̈ ≈ (ω̇_y R₂₁ + ω̇_z R₂₂)/(R₂₁² + R₂₂²)
-        (exact for a level chassis; the tilt here is µrad), η̇ = pinv([Q; bᵀ]) [u̇_x, u̇_y, φ̈], q̈_r.
+        (exact for a level chassis; the tilt here is µrad), ξ̇ = [u̇_x, u̇_y, φ̈] and the time derivative of the
+        read-out η = P(γ) ξ: η̇ = P(γ) ξ̇ + Σ_k ∂P/∂γ_k γ̇_k ξ; then γ̈, q̈_r.
         """
         mj, model, data = self._mj, self.model, self.data
         ctrl, qfrc = data.ctrl.copy(), data.qfrc_applied.copy()
@@ -292,25 +358,41 @@ class MujocoPlant:
         if disturbance and self.disturbance.enabled:
             data.qfrc_applied[self._act_v] = self.disturbance_forces(self.t, self.v)
         mj.mj_forward(model, data)
-        fv = self._fv
+        fv, s = self._fv, self._s
         R = data.xmat[self.index.chassis_body].reshape(3, 3)
         w = data.qvel[fv + 3:fv + 6]
-        udot = R.T @ data.qacc[fv:fv + 3] - np.cross(w, R.T @ data.qvel[fv:fv + 3])
+        u = R.T @ data.qvel[fv:fv + 3]
+        udot = R.T @ data.qacc[fv:fv + 3] - np.cross(w, u)
         wdot = data.qacc[fv + 3:fv + 6]
-        phi_ddot = (wdot[1] * R[2, 1] + wdot[2] * R[2, 2]) / (R[2, 1] ** 2 + R[2, 2] ** 2)
-        out = np.array(self._eta(udot, phi_ddot) + [data.qacc[i] for i in self._arm_v])
+        den = R[2, 1] ** 2 + R[2, 2] ** 2
+        phi_dot = (w[1] * R[2, 1] + w[2] * R[2, 2]) / den
+        phi_ddot = (wdot[1] * R[2, 1] + wdot[2] * R[2, 2]) / den
+        gamma = data.qpos[self._steer_q]
+        proj = self.projection
+        eta_dot = proj.P(gamma) @ np.array([udot[0], udot[1], phi_ddot])
+        if s:
+            xi = np.array([u[0], u[1], phi_dot])
+            eta_dot += np.einsum("kij,k,j->i", proj.dP(gamma), data.qvel[self._steer_v], xi)
+        out = np.concatenate([eta_dot, data.qacc[self._steer_v], data.qacc[self._arm_v]])
         data.ctrl[:], data.qfrc_applied[:] = ctrl, qfrc
         return out
 
     # -- metrics ------------------------------------------------------------------------------------
     def lateral_slip_rms(self) -> float:
-        """RMS [m/s] over the control steps since reset (and the start state) of the wheel centres' lateral
-        velocity, all wheels together: 0 when the no-slip assumption of (1)-(2) holds exactly."""
-        return math.sqrt(self._slip_sq / self._slip_n) if self._slip_n else 0.0
+        """RMS [m/s] over the control steps since reset (and the start state) of the conventional wheels'
+        centre velocity across the wheel (ẑ × heading), all such wheels together: 0 when the sliding
+        constraints of (1)-(2) hold exactly. 0.0 for a type without conventional wheels ((3,0))."""
+        return math.sqrt(self._lat_sq / self._lat_n) if self._lat_n else 0.0
+
+    def rolling_slip_rms(self) -> float:
+        """RMS [m/s] over the control steps since reset of every wheel's (omni wheels included) contact-point
+        velocity along its heading, fᵀ v_centre − r ψ̇: 0 when the rolling constraints hold exactly."""
+        return math.sqrt(self._roll_sq / self._roll_n) if self._roll_n else 0.0
 
     def extra_metrics(self) -> dict:
-        """Plant-specific entries of metrics.json."""
-        return {"lateral_slip_rms": self.lateral_slip_rms()}
+        """Plant-specific entries of metrics.json: ``lateral_slip_rms`` (conventional wheels, sideways) and
+        ``rolling_slip_rms`` (every wheel, along its heading) [m/s]."""
+        return {"lateral_slip_rms": self.lateral_slip_rms(), "rolling_slip_rms": self.rolling_slip_rms()}
 
 
 def _n_arm(desc_path: str) -> int:

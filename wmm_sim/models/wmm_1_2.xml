@@ -4,8 +4,8 @@
   two-link arm of wmm_2_0.xml on vertical joint axes mounted over the front steering axis, (x_b, y_b) = (0.35, 0.00) m.
 
   Single source of truth for this robot's kinematics and inertia: Pinocchio builds the controller's model and
-  the exact-model plant from this file. It has no MuJoCo contact model yet (no <text name="wmm_mujoco" data="yes"/>),
-  so `--plant mujoco` refuses it. Every body carries an explicit <inertial>.
+  the exact-model plant from this file, and MuJoCo simulates it (wmm_sim.plant, marked <text name="wmm_mujoco"
+  data="yes"/>): the contact geoms below carry no inertia. Every body carries an explicit <inertial>.
 
   Frames: world z up. The chassis body origin is P_o, midway between the two steering axes at wheel-centre
   height; body x forward, y to the left. Units: m, kg, kg m^2, N m, s.
@@ -24,16 +24,23 @@
     steer forks  1.0 kg each; steering drives: armature 0.20 kg m^2 (reflected rotor inertia, read by MuJoCo and Pinocchio); wheels r = 0.10 m, 1.0 kg (disc: I_spin = m r^2 / 2); casters r = 0.05 m at (0, +/-0.25)
     arm          as wmm_2_0.xml: l_1 = 0.514 m (2.0 kg), l_2 = 0.362 m (1.2 kg), drive armature 0.20 / 0.10 kg m^2
     viscous friction (D_a): 0.05 N m s/rad on the wheels, 0.10 on the steering and the arm joints
+    wheel contact  a sphere of the wheel radius per conventional wheel (one contact point under the wheel centre,
+                 in its mid-plane: the rolling point of the no-slip model; for a steered wheel it lies on the
+                 steering axis, so steering meets no scrub torque, as in the model); the cylinder is visual only
+                 (its two rim contacts would scrub)
+    contacts     mu = 1 (rubber on concrete), solref 4 ms, solimp 0.99-0.999 (as wmm_2_0.xml); casters are
+                 frictionless spheres, priority="1" makes their condim="1" win over the floor's condim 3
 -->
 <mujoco model="wmm_1_2">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
   <option timestep="0.0005" integrator="implicitfast" gravity="0 0 -9.81"/>
   <default>
-    <geom contype="1" conaffinity="1" condim="3" friction="1.0 0.005 0.0001"/>
+    <geom contype="1" conaffinity="1" condim="3" friction="1.0 0.005 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <joint armature="0"/>
   </default>
   <custom>
     <text name="wmm_platform" data="1_2"/>
+    <text name="wmm_mujoco" data="yes"/>   <!-- a faithful MuJoCo contact model: plant mujoco allowed -->
   </custom>
   <worldbody>
     <light pos="0 0 5" dir="0 0 -1"/>
@@ -42,15 +49,16 @@
       <freejoint name="base"/>
       <inertial pos="0 0 0.05" mass="20.0" diaginertia="0.36 1.3875 1.6727"/>
       <geom name="chassis_box" type="box" pos="0 0 0.075" size="0.45 0.22 0.075" contype="0" conaffinity="0" rgba="0.3 0.7 0.7 1"/>
-      <geom name="caster_left" type="sphere" pos="0 0.25 -0.05" size="0.05" condim="1" rgba="0.3 0.3 0.3 1"/>
-      <geom name="caster_right" type="sphere" pos="0 -0.25 -0.05" size="0.05" condim="1" rgba="0.3 0.3 0.3 1"/>
+      <geom name="caster_left" type="sphere" pos="0 0.25 -0.05" size="0.05" condim="1" priority="1" rgba="0.3 0.3 0.3 1"/>
+      <geom name="caster_right" type="sphere" pos="0 -0.25 -0.05" size="0.05" condim="1" priority="1" rgba="0.3 0.3 0.3 1"/>
       <body name="steer_rear_link" pos="-0.35 0 0">
         <joint name="steer_rear" type="hinge" axis="0 0 1" damping="0.10" armature="0.20"/>
         <inertial pos="0 0 0" mass="1.0" diaginertia="0.004 0.004 0.006"/>
         <body name="wheel_rear_link" pos="0 0 0">
           <joint name="wheel_rear" type="hinge" axis="0 1 0" damping="0.05"/>
           <inertial pos="0 0 0" mass="1.0" diaginertia="0.0026333 0.005 0.0026333"/>
-          <geom name="wheel_rear_geom" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" rgba="0.1 0.1 0.1 1"/>
+          <geom name="wheel_rear_geom" type="sphere" size="0.1" group="3" rgba="0.1 0.1 0.1 0.3"/>
+          <geom name="wheel_rear_visual" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" contype="0" conaffinity="0" rgba="0.1 0.1 0.1 1"/>
         </body>
       </body>
       <body name="steer_front_link" pos="0.35 0 0">
@@ -59,7 +67,8 @@
         <body name="wheel_front_link" pos="0 0 0">
           <joint name="wheel_front" type="hinge" axis="0 1 0" damping="0.05"/>
           <inertial pos="0 0 0" mass="1.0" diaginertia="0.0026333 0.005 0.0026333"/>
-          <geom name="wheel_front_geom" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" rgba="0.1 0.1 0.1 1"/>
+          <geom name="wheel_front_geom" type="sphere" size="0.1" group="3" rgba="0.1 0.1 0.1 0.3"/>
+          <geom name="wheel_front_visual" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" contype="0" conaffinity="0" rgba="0.1 0.1 0.1 1"/>
         </body>
       </body>
       <body name="link1" pos="0.35 0 0.175">

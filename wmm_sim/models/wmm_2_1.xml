@@ -4,8 +4,8 @@
   steering axis, (x_b, y_b) = (0.00, 0.00) m.
 
   Single source of truth for this robot's kinematics and inertia: Pinocchio builds the controller's model and
-  the exact-model plant from this file. It is NOT a MuJoCo contact model (no <text name="wmm_mujoco" data="yes"/>):
-  the omni wheels' rollers are not modelled, so `--plant mujoco` refuses it. Every body carries an explicit <inertial>.
+  the exact-model plant from this file, and MuJoCo simulates it (wmm_sim.plant, marked <text name="wmm_mujoco"
+  data="yes"/>): the contact geoms and pairs below carry no inertia. Every body carries an explicit <inertial>.
 
   Frames: world z up. The chassis body origin is P_o, the centre of the steered wheel (on its steering axis) at
   wheel-centre height; body x forward, y to the left. Units: m, kg, kg m^2, N m, s.
@@ -22,16 +22,33 @@
     steer fork   1.0 kg; steering drive armature 0.20 kg m^2 (reflected rotor inertia, read by MuJoCo and Pinocchio); wheels r = 0.10 m, 1.0 kg (disc: I_spin = m r^2 / 2)
     arm          as wmm_2_0.xml: l_1 = 0.514 m (2.0 kg), l_2 = 0.362 m (1.2 kg), drive armature 0.20 / 0.10 kg m^2
     viscous friction (D_a): 0.05 N m s/rad on the wheels, 0.10 on the steering and the arm joints
+    wheel contact  a sphere of the wheel radius per conventional wheel (one contact point under the wheel centre,
+                 in its mid-plane: the rolling point of the no-slip model; for a steered wheel it lies on the
+                 steering axis, so steering meets no scrub torque, as in the model); the cylinder is visual only
+                 (its two rim contacts would scrub)
+    contacts     mu = 1 (rubber on concrete), solref 4 ms, solimp 0.99-0.999 (as wmm_2_0.xml); casters are
+                 frictionless spheres, priority="1" makes their condim="1" win over the floor's condim 3
+    omni contact each Swedish wheel touches the floor through an explicit <pair> with a capsule of the wheel radius
+                 along its axle (half-length 10 um: one contact point; MuJoCo aligns a capsule-plane contact's
+                 first tangent with the capsule axis), friction 0 (MuJoCo's minimum, 1e-5) along the axle and 1
+                 along the rolling direction: ideal free, massless rollers, the controller's Swedish-wheel model.
+                 cone="elliptic": the pyramidal cone is unstable with so anisotropic a friction. Known artefact:
+                 at rest under zero torque the unpowered wheels chatter (up to ~0.05 rad/s, chassis ~1 cm/s
+                 spikes; the chassis is neutrally stable in the plane on free rollers); under control it is
+                 negligible (rolling slip ~1e-4 m/s RMS). A roller friction of 0.01 removes the chatter but
+                 makes v-dot disagree with (3) by 3 % (median) / 10-19 % (max): not used.
+    anti-tip     two frictionless spheres at (0, +/-0.20), 1 mm above the floor, beside the single front wheel
 -->
 <mujoco model="wmm_2_1">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
-  <option timestep="0.0005" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="0.0005" integrator="implicitfast" cone="elliptic" gravity="0 0 -9.81"/>
   <default>
-    <geom contype="1" conaffinity="1" condim="3" friction="1.0 0.005 0.0001"/>
+    <geom contype="1" conaffinity="1" condim="3" friction="1.0 0.005 0.0001" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <joint armature="0"/>
   </default>
   <custom>
     <text name="wmm_platform" data="2_1"/>
+    <text name="wmm_mujoco" data="yes"/>   <!-- a faithful MuJoCo contact model: plant mujoco allowed -->
   </custom>
   <worldbody>
     <light pos="0 0 5" dir="0 0 -1"/>
@@ -40,24 +57,29 @@
       <freejoint name="base"/>
       <inertial pos="-0.30 0 0.05" mass="20.0" diaginertia="0.36 0.8542 1.1394"/>
       <geom name="chassis_box" type="box" pos="-0.30 0 0.075" size="0.35 0.22 0.075" contype="0" conaffinity="0" rgba="0.6 0.3 0.8 1"/>
+      <geom name="antitip_left" type="sphere" pos="0.0 0.20 -0.049" size="0.05" condim="1" priority="1" rgba="0.3 0.3 0.3 1"/>
+      <geom name="antitip_right" type="sphere" pos="0.0 -0.20 -0.049" size="0.05" condim="1" priority="1" rgba="0.3 0.3 0.3 1"/>
       <body name="steer_front_link" pos="0 0 0">
         <joint name="steer_front" type="hinge" axis="0 0 1" damping="0.10" armature="0.20"/>
         <inertial pos="0 0 0" mass="1.0" diaginertia="0.004 0.004 0.006"/>
         <body name="wheel_front_link" pos="0 0 0">
           <joint name="wheel_front" type="hinge" axis="0 1 0" damping="0.05"/>
           <inertial pos="0 0 0" mass="1.0" diaginertia="0.0026333 0.005 0.0026333"/>
-          <geom name="wheel_front_geom" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" rgba="0.1 0.1 0.1 1"/>
+          <geom name="wheel_front_geom" type="sphere" size="0.1" group="3" rgba="0.1 0.1 0.1 0.3"/>
+          <geom name="wheel_front_visual" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" contype="0" conaffinity="0" rgba="0.1 0.1 0.1 1"/>
         </body>
       </body>
       <body name="wheel_omni_left_link" pos="-0.50 0.25 0">
         <joint name="wheel_omni_left" type="hinge" axis="0 1 0" damping="0.05"/>
         <inertial pos="0 0 0" mass="1.0" diaginertia="0.0026333 0.005 0.0026333"/>
-        <geom name="wheel_omni_left_geom" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" rgba="0.1 0.1 0.1 1"/>
+        <geom name="wheel_omni_left_roll" type="capsule" size="0.1 0.00001" quat="0.70710678 0.70710678 0 0" contype="0" conaffinity="0" group="3" rgba="0.1 0.1 0.1 0.3"/>
+        <geom name="wheel_omni_left_geom" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" contype="0" conaffinity="0" rgba="0.1 0.1 0.1 1"/>
       </body>
       <body name="wheel_omni_right_link" pos="-0.50 -0.25 0">
         <joint name="wheel_omni_right" type="hinge" axis="0 1 0" damping="0.05"/>
         <inertial pos="0 0 0" mass="1.0" diaginertia="0.0026333 0.005 0.0026333"/>
-        <geom name="wheel_omni_right_geom" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" rgba="0.1 0.1 0.1 1"/>
+        <geom name="wheel_omni_right_roll" type="capsule" size="0.1 0.00001" quat="0.70710678 0.70710678 0 0" contype="0" conaffinity="0" group="3" rgba="0.1 0.1 0.1 0.3"/>
+        <geom name="wheel_omni_right_geom" type="cylinder" size="0.1 0.02" quat="0.70710678 0.70710678 0 0" contype="0" conaffinity="0" rgba="0.1 0.1 0.1 1"/>
       </body>
       <body name="link1" pos="0.00 0 0.175">
         <joint name="arm_joint1" type="hinge" axis="0 0 1" damping="0.10" armature="0.2"/>
@@ -72,6 +94,10 @@
       </body>
     </body>
   </worldbody>
+  <contact>   <!-- omni wheels: friction 1 along the rolling direction, none along the axle (free rollers) -->
+      <pair name="wheel_omni_left_floor" geom1="floor" geom2="wheel_omni_left_roll" condim="3" friction="0 1.0 0 0 0" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+      <pair name="wheel_omni_right_floor" geom1="floor" geom2="wheel_omni_right_roll" condim="3" friction="0 1.0 0 0 0" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+  </contact>
   <actuator>
     <motor name="wheel_front" joint="wheel_front" ctrlrange="-20 20"/>
     <motor name="steer_front" joint="steer_front" ctrlrange="-20 20"/>

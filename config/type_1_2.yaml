@@ -22,6 +22,8 @@ wmm_sim:
       mass: 0.0
 wmm_reference:
   ros__parameters:
+    model:
+      description: wmm_1_2.xml   # names the outputs (9) of /reference
     shape: circle
     center: [0.0, 0.0]
     radius: 2.0

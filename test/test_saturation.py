@@ -35,3 +35,18 @@ def test_unknown_mode_is_refused():
     """A typo in limits.saturation is a ConfigError naming the choices."""
     with pytest.raises(ConfigError, match="clip, scale"):
         saturate(np.array([30.0]), 20.0, "squash")
+
+
+@pytest.mark.parametrize("mode", ["clip", "scale"])
+def test_the_controller_applies_the_mode_of_limits_saturation(mode):
+    """The law (52)'s output is saturate(τ_cmd, τ_max, limits.saturation) of its own command, every step."""
+    from wmm_control.runner import build_experiment, run
+    from wmm_control.scenario import load_scenario
+
+    exp = build_experiment(load_scenario("config/paper_fig5_9.yaml", [f"controller.limits.saturation={mode}",
+                                                                      "reference.omega=-0.2"]), duration=0.2)
+    ts, m = run(exp, progress=False)
+    assert m["saturation_fraction"] > 0.1
+    for k in range(0, 200, 7):
+        expect, _ = saturate(ts["tau_cmd"][k], 20.0, mode)
+        assert np.allclose(ts["tau"][k], expect, rtol=1e-12, atol=1e-12)

@@ -84,6 +84,9 @@ CONTROLLER = [
     _p("arc.projection", BOOL, False, "project α̂ onto Ω_α (36)"),
     _p("arc.alpha_max", FLOAT, 100.0, "radius of Ω_α: ‖α̂‖ ≤ alpha_max", 0.0, INF),
     _p("limits.torque", FLOAT, 20.0, "|τ_a| ≤ this [N m] (saturation applied by the controller too)", 0.0, INF),
+    _p("limits.saturation", STR, "clip", "clip each actuator (the paper) or scale the whole τ_a (keeps D̂⁻¹'s "
+       "direction)", choices=("clip", "scale")),
+    _p("limits.anti_windup", BOOL, False, "hold ∫ε while the command saturates"),
     _p("baseline.lambda0", FLOATS, [10.0, 10.0, 0.5, 0.5], "Λ_0 of (71)", 0.0, INF),
     _p("baseline.lambda1", FLOATS, [0.1, 0.1, 0.05, 0.05], "Λ_1 of (71)", 0.0, INF),
     _p("baseline.k", FLOATS, [50.0, 50.0, 2.5, 2.5], "K of (71)", 0.0, INF),
@@ -91,6 +94,8 @@ CONTROLLER = [
     _p("baseline.gamma_theta", FLOATS, [0.025, 0.005, 0.00005, 0.0005], "Γ_θ = diag(...) of (71)", 0.0, INF),
     _p("baseline.sigma_scale", FLOAT, 0.5, "σ = sigma_scale Γ_θ of (71)", 0.0, INF),
     _p("state_timeout", FLOAT, 0.1, "state older than this [s, sim time] is stale: zero effort, reported", 0.0, INF),
+    _p("mode", STR, "lockstep", "lockstep: one tick per published state; realtime: a timer at rate_hz on sim time "
+       "with the latest state (must match the sim's mode)", choices=("lockstep", "realtime"), live=False),
 ]
 
 SIM = [
@@ -113,6 +118,9 @@ SIM = [
     _p("disturbance.coulomb", FLOAT, 0.8, "c [N m] of τ_d (Coulomb part D_c sgn(v))", 0.0, INF),
     _p("payload.mass", FLOAT, 0.0, "unmodelled point mass at the end effector [kg] (MuJoCo)", 0.0, 1000.0, live=False),
     _p("publish_rate_hz", FLOAT, 0.0, "state publishing rate [Hz] (0 = every step)", 0.0, INF, live=False),
+    _p("wait_for_subscribers", STRS, [], "lockstep: also wait until these nodes (e.g. wmm_recorder) subscribe to "
+       "every stream before the first step", live=False),
+    _p("actuators", STRS, [], "actuator order of the command vector (empty = the robot file's)", live=False),
 ]
 
 REFERENCE = [
@@ -125,6 +133,8 @@ REFERENCE = [
     _p("extra_targets", FLOATS, [], "desired values of the γ¹ / φ outputs (empty = 0)", -10.0, 10.0),
     _p("preview_s", FLOAT, 0.5, "length of the published preview window [s]", 0.0, 100.0),
     _p("preview_dt", FLOAT, 0.01, "spacing of preview samples [s]", 1e-4, 10.0),
+    _p("model.description", STR, "wmm_2_0.xml", "robot file (MJCF) whose outputs (9) the reference names",
+       live=False),
 ]
 
 SCHEMAS: dict[str, dict[str, ParamSpec]] = {
@@ -167,8 +177,8 @@ def coerce(spec: ParamSpec, value: Any, where: str, strict: bool = False) -> Any
             if strict and isinstance(x, int):
                 raise ConfigError(f"{label}: expected a double (write {x}.0: ROS 2 types {x} as an integer)")
             out = float(x)
-        if out != out:
-            raise ConfigError(f"{label}: expected a finite number, got NaN")
+        if out != out or out in (float("inf"), float("-inf")):
+            raise ConfigError(f"{label}: expected a finite number, got {out}")
         if (spec.lo is not None and out < spec.lo) or (spec.hi is not None and out > spec.hi):
             raise ConfigError(f"{label}: expected a value in [{spec.lo}, {spec.hi}], got {out}")
         return out

@@ -83,20 +83,25 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
     ts["W_norm"], ts["V_norm"] = np.zeros(N), np.zeros(N)
     ts["alpha"] = np.zeros((N, exp.controller.state.alpha.size))
     bar = _progress(N, progress)
+    # the rows of the log, bound once (no dict look-ups in the loop)
+    T_, Q_, V_, Y_, YD_, E_ = ts["t"], ts["q"], ts["v"], ts["y"], ts["y_d"], ts["e"]
+    MU_, EPS_, Z_, TAU_, TAUC_ = ts["mu"], ts["eps"], ts["z"], ts["tau"], ts["tau_cmd"]
+    WN_, VN_, AL_ = ts["W_norm"], ts["V_norm"], ts["alpha"]
+    step, sample, plant_step = ctrl.step, traj.sample, plant.step
     wall0 = time.perf_counter()
     dt = plant.dt
     for k in range(N):
         t = k * dt
         q, v = plant.q, plant.v
-        y_d, yd_dot, yd_ddot = traj.sample(t)
-        tau, diag = ctrl.step(t, q, v, y_d, yd_dot, yd_ddot)
-        ts["t"][k] = t
-        ts["q"][k], ts["v"][k] = q, v
-        ts["y"][k], ts["y_d"][k], ts["e"][k] = diag.y, y_d, diag.e
-        ts["mu"][k], ts["eps"][k], ts["z"][k] = diag.mu, diag.eps, diag.z
-        ts["tau_cmd"][k] = diag.tau_cmd
-        ts["W_norm"][k], ts["V_norm"][k], ts["alpha"][k] = diag.W_norm, diag.V_norm, diag.alpha
-        ts["tau"][k] = plant.step(tau)
+        y_d, yd_dot, yd_ddot = sample(t)
+        tau, diag = step(t, q, v, y_d, yd_dot, yd_ddot)
+        T_[k] = t
+        Q_[k], V_[k] = q, v
+        Y_[k], YD_[k], E_[k] = diag.y, y_d, diag.e
+        MU_[k], EPS_[k], Z_[k] = diag.mu, diag.eps, diag.z
+        TAUC_[k] = diag.tau_cmd
+        WN_[k], VN_[k], AL_[k] = diag.W_norm, diag.V_norm, diag.alpha
+        TAU_[k] = plant_step(tau)
         if bar is not None and k % 500 == 0:
             bar.update(min(500, N - k))
     wall = time.perf_counter() - wall0

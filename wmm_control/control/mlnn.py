@@ -5,6 +5,9 @@ y = Ŵᵀ σ(V̂ᵀ x_w), x_w = [1, x_1 … x_{N_i}] ∈ R^{N_i+1}, σ(·) = [1,
 
 Γ_W and Γ_V are scalar multiples of the identity of sizes N_h+1 and N_i+1 (the paper writes Γ_W = 2 I_4,
 which cannot multiply an (N_h+1)-row matrix: we read it as 2 I_{N_h+1}; README).
+
+The forward pass and the rates run the compiled kernels of :mod:`wmm_control.control.kernels` (the ones the
+controller's step uses).
 """
 
 from __future__ import annotations
@@ -12,6 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from wmm_control.control import kernels
 
 __all__ = ["MLNN", "NNEval", "project", "sigmoid"]
 
@@ -60,22 +65,17 @@ class MLNN:
 
     def evaluate(self, x_w: np.ndarray) -> NNEval:
         """Forward pass with x_w including its leading 1."""
-        s_hat = x_w @ self.V
-        sb = sigmoid(s_hat)
-        sig = np.concatenate(([1.0], sb))
-        dsig = sb * (1.0 - sb)  # (42)
-        out = sig @ self.W
-        # Ŵᵀσ' = (W[1:] * dsig[:, None])ᵀ ; σ'V̂ᵀx_w = [0, dsig * s_hat]
-        WtS = self.W[1:] * dsig[:, None]
-        h = float(np.sum(WtS * WtS) * (x_w @ x_w) + np.sum((dsig * s_hat) ** 2))
-        return NNEval(x_w, sig, dsig, s_hat, out, h)
+        x_w = np.ascontiguousarray(x_w, dtype=float)
+        s_hat, sig, dsig, out = np.empty(self.N_h), np.empty(self.N_h + 1), np.empty(self.N_h), np.empty(self.N_o)
+        h = kernels.mlnn_forward(x_w, np.ascontiguousarray(self.W, dtype=float),
+                                 np.ascontiguousarray(self.V, dtype=float), s_hat, sig, dsig, out)
+        return NNEval(x_w, sig, dsig, s_hat, out, float(h))
 
     def weight_rates(self, ev: NNEval, Z: np.ndarray, gamma_w: float, gamma_v: float, delta_w: float,
                      delta_v: float) -> tuple[np.ndarray, np.ndarray]:
         """Ŵ̇ (34) and V̂̇ (35) before projection."""
-        sig_lin = ev.sig.copy()
-        sig_lin[1:] -= ev.dsig * ev.s_hat  # σ − σ' V̂ᵀ x_w
-        W_dot = gamma_w * (np.outer(sig_lin, Z) - delta_w * self.W)
-        # x_w Zᵀ Ŵᵀ σ' : Zᵀ Ŵᵀ σ' = (W[1:] @ Z) * dsig  (a row of length N_h)
-        V_dot = gamma_v * (np.outer(ev.x_w, (self.W[1:] @ Z) * ev.dsig) - delta_v * self.V)
+        W, V = np.ascontiguousarray(self.W, dtype=float), np.ascontiguousarray(self.V, dtype=float)
+        W_dot, V_dot = np.empty_like(W), np.empty_like(V)
+        kernels.mlnn_rates(ev.x_w, W, V, ev.s_hat, ev.sig, ev.dsig, np.ascontiguousarray(Z, dtype=float),
+                           float(gamma_w), float(gamma_v), float(delta_w), float(delta_v), W_dot, V_dot)
         return W_dot, V_dot

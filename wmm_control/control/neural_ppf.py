@@ -15,6 +15,10 @@ Per step:
 6. Euler steps of (34)-(36) and of ∫ε.
 
 The paper's (32) writes the PID on e; (44) and (52) need it on ε: we implement (52) (README).
+
+Speed: steps 1-6 are one compiled kernel, :func:`wmm_control.control.kernels.law52`, on arrays preallocated
+by :meth:`NeuralPPFController.configure`; the model's terms come from :mod:`wmm_control.model` (compiled for
+s = 0). The adaptive state's arrays are advanced in place: keep ``state.copy()``, not ``state``, as a snapshot.
 """
 
 from __future__ import annotations
@@ -23,22 +27,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wmm_control.control import kernels as K
 from wmm_control.control.gains import PIDGains
 from wmm_control.control.inputs import InputBuilder
-from wmm_control.control.mlnn import MLNN, clip_norm, project
-from wmm_control.control.ppf import PPF
+from wmm_control.control.kernels import NU
+from wmm_control.control.mlnn import MLNN
+from wmm_control.control.ppf import CLAMP, PPF
 from wmm_control.errors import ConfigError
 from wmm_control.model.robot import RobotModel
 
 __all__ = ["NeuralPPFController", "AdaptiveState", "Diagnostics", "NU"]
 
-#: ν of Lemma 3: the root of ν = e^{−(ν+1)}.
-NU = 0.2785
-
-
 @dataclass
 class AdaptiveState:
-    """Everything the controller integrates: Ŵ, V̂, α̂ and ∫ε (baseline (71): θ̂ and ∫e in the same slots)."""
+    """Everything the controller integrates: Ŵ, V̂, α̂ and ∫ε (baseline (71): θ̂ and ∫e in the same slots).
+
+    (52) advances these arrays in place each step (C-contiguous float64); ``copy()`` gives a snapshot.
+    """
 
     W: np.ndarray
     V: np.ndarray
@@ -50,7 +55,7 @@ class AdaptiveState:
         return AdaptiveState(self.W.copy(), self.V.copy(), self.alpha.copy(), self.int_eps.copy())
 
 
-@dataclass
+@dataclass(slots=True)
 class Diagnostics:
     """Signals of one step (Figs 5-10): output, error, envelope, ε, Z, weight norms, α̂, torques."""
 
@@ -112,6 +117,36 @@ class NeuralPPFController:
         self.tau_max = float(params["limits.torque"])
         self.gamma_alpha = vec("arc.gamma_alpha", 2)
         self.alpha0 = vec("arc.alpha0", 2)
+        self._pack()
+
+    def _pack(self) -> None:
+        """Parameters and scratch arrays in the layouts of :mod:`wmm_control.control.kernels`."""
+        P, g, p = self.params, self.gains, self.p
+        self._gains = np.ascontiguousarray(np.vstack([g.kp, g.ki, g.kd, g.beta1, g.beta2]))
+        c = np.zeros(K.N_CONSTS)
+        for idx, key in ((K.C_KN, "nn.kn"), (K.C_GAMMA_T, "arc.gamma_t"), (K.C_GAMMA_W, "nn.gamma_w"),
+                         (K.C_GAMMA_V, "nn.gamma_v"), (K.C_DELTA_W, "nn.delta_w"), (K.C_DELTA_V, "nn.delta_v"),
+                         (K.C_DELTA_ALPHA, "arc.delta_alpha"), (K.C_W_MAX, "nn.w_max"), (K.C_V_MAX, "nn.v_max"),
+                         (K.C_ALPHA_MAX, "arc.alpha_max")):
+            c[idx] = float(P[key])
+        c[K.C_DT], c[K.C_TAU_MAX], c[K.C_CLAMP] = self.dt, self.tau_max, CLAMP
+        self._c = c
+        self._flags = np.array([bool(P["nn.enabled"]), bool(P["arc.enabled"]), bool(P["nominal_compensation"]),
+                                bool(P["nn.projection"]), bool(P["arc.projection"]),
+                                P["limits.saturation"] == "scale", bool(P["limits.anti_windup"])], dtype=np.bool_)
+        self._nominal = bool(P["nominal_compensation"])
+        self._tokens = np.array([K.TOKEN_CODES[t] for t in self.inputs.tokens], dtype=np.int64)
+        N_i, N_h = self.inputs.N_i, int(P["nn.hidden"])
+        self._x_w = np.empty(N_i + 1)
+        self._nn_buf = np.zeros((4, max(N_h + 1, p)))
+        self._W_dot, self._V_dot = np.empty((N_h + 1, p)), np.empty((N_i + 1, N_h))
+        self._S = np.empty((12, p))
+        self._y, self._J, self._Jdv = np.empty(p), np.empty((p, p)), np.zeros(p)
+        self._zeros_p, self._zeros_pp = np.zeros(p), np.zeros((p, p))
+        self._out = np.empty(K.out_size(p, 2))
+        self._blocks = tuple(slice(i * p, (i + 1) * p) for i in (K.O_Y, K.O_E, K.O_MU, K.O_EPS, K.O_Z, K.O_TAU_CMD,
+                                                                 K.O_TAU, K.O_VIOLATED))
+        self._work, self._LU = np.zeros((K.WORK_ROWS, p)), np.empty((p, p))
 
     def reset(self) -> None:
         """Adaptive state to its initial value: Ŵ(0) = 0, V̂(0) seeded, α̂(0) = α_0, ∫ε = 0."""
@@ -124,63 +159,24 @@ class NeuralPPFController:
     def step(self, t: float, q: np.ndarray, v: np.ndarray, y_d: np.ndarray, yd_dot: np.ndarray,
              yd_ddot: np.ndarray) -> tuple[np.ndarray, Diagnostics]:
         """One control period: τ_a (saturated, finite) and the diagnostics; advances the adaptive state."""
-        P, st, g = self.params, self.state, self.gains
-        om = self.robot.outputs
-        y = om.h(q)
-        J = om.J(q)
-        e = y - y_d
-        e_dot = J @ v - yd_dot
-        pp = self.ppf.evaluate(t, e, e_dot)
-        eps, eps_dot, R_T = pp.eps, pp.eps_dot, pp.R_T
-        Z = eps_dot + g.beta1 * eps + g.beta2 * st.int_eps  # (47)
-        u = g.kp * eps + g.ki * st.int_eps + g.kd * eps_dot  # u_PID (52)
-        nn = self._nn
-        nn.W, nn.V = st.W, st.V
-        ev = None
-        if P["nn.enabled"]:
-            ev = nn.evaluate(self.inputs.build(q, v, e, e_dot, pp, yd_ddot))
-            u = u + ev.out + P["nn.kn"] * ev.h * Z  # Ŵᵀσ + k_n h Z (52)
-        Y = np.array([np.max(np.abs(R_T)), 1.0])  # (33): ‖R_T‖ (spectral norm of a diagonal matrix)
-        if P["arc.enabled"]:
-            Ya = float(Y @ st.alpha)
-            u = u + Ya * np.tanh(NU * Ya * Z / P["arc.gamma_t"])  # Yα̂ Tanh(νYα̂Z/γ_t) (32)
-        T = self.robot.dynamics.terms(q, v)
-        if P["nominal_compensation"]:
-            # R_T⁻¹ N̂: drift J̇v − J M̂⁻¹(Ĉv + D̂_a v) and the PPF terms of (31), in output coordinates
-            drift = om.Jdot_v(q, v) - J @ np.linalg.solve(T.M_a, T.n_a + T.D_a @ v)
-            ppf_terms = (pp.R_T_dot * e_dot + pp.Phi_dot * e + pp.Phi * e_dot) / R_T
-            tau_l = yd_ddot - u / R_T - drift - ppf_terms  # u + N̂ in place of u: ε̈ = −u + (N − N̂)
-        else:
-            tau_l = yd_ddot - u / R_T  # (52)
-        # τ_a = D̂⁻¹ τ_ℓ = B̂_a⁻¹ M̂_a J⁻¹ τ_ℓ (26)
-        tau_cmd = np.linalg.solve(T.B_a, T.M_a @ np.linalg.solve(J, tau_l))
-        ok = bool(np.all(np.isfinite(tau_cmd)))
-        tau = np.clip(tau_cmd, -self.tau_max, self.tau_max) if ok else np.zeros(self.p)
-        if ok:
-            self._adapt(Z, Y, ev, eps)
-        diag = Diagnostics(y=y, e=e, mu=pp.mu, eps=eps, z=Z, W_norm=float(np.linalg.norm(st.W)),
-                           V_norm=float(np.linalg.norm(st.V)), alpha=st.alpha.copy(), tau_cmd=tau_cmd,
-                           violated=pp.violated, ok=ok)
-        return tau, diag
-
-    def _adapt(self, Z: np.ndarray, Y: np.ndarray, ev, eps: np.ndarray) -> None:
-        P, st, dt = self.params, self.state, self.dt
-        if ev is not None:
-            W_dot, V_dot = self._nn.weight_rates(ev, Z, P["nn.gamma_w"], P["nn.gamma_v"], P["nn.delta_w"],
-                                                  P["nn.delta_v"])  # (34), (35)
-            if P["nn.projection"]:
-                W_dot = project(st.W, W_dot, P["nn.w_max"])
-                V_dot = project(st.V, V_dot, P["nn.v_max"])
-            st.W = st.W + dt * W_dot
-            st.V = st.V + dt * V_dot
-            if P["nn.projection"]:
-                st.W = clip_norm(st.W, P["nn.w_max"])
-                st.V = clip_norm(st.V, P["nn.v_max"])
-        if P["arc.enabled"]:
-            a_dot = self.gamma_alpha * (Y * np.linalg.norm(Z) - P["arc.delta_alpha"] * (st.alpha - self.alpha0))  # (36)
-            if P["arc.projection"]:
-                a_dot = project(st.alpha, a_dot, P["arc.alpha_max"])
-            st.alpha = st.alpha + dt * a_dot
-            if P["arc.projection"]:
-                st.alpha = clip_norm(st.alpha, P["arc.alpha_max"])
-        st.int_eps = st.int_eps + dt * eps
+        st, p = self.state, self.p
+        robot = self.robot
+        y, J, Jdv = self._y, self._J, self._Jdv
+        robot.outputs.evaluate_into(q, v, y, J, Jdv, with_Jdot_v=self._nominal)  # (9), (11), (12)
+        if self._nominal:
+            T = robot.dynamics.terms(q, v)  # M̂_a, Ĉ_a v, D̂_a, B̂_a (3)-(5)
+            M_a, n_a, D_a, B_a = T.M_a, T.n_a, T.D_a, T.B_a
+        else:  # (52) needs only D̂ = J M̂_a⁻¹ B̂_a: no Ĉ_a v, no D̂_a
+            (M_a, B_a), n_a, D_a = robot.dynamics.mass_and_input(q), self._zeros_p, self._zeros_pp
+        out = self._out
+        K.law52(float(t), q, v, y, J, Jdv, y_d, yd_dot, yd_ddot, M_a, n_a, D_a, B_a, self._gains, self.ppf.packed,
+                self._c, self._flags, self._tokens, robot.desc.platform.s, st.W, st.V, st.alpha, st.int_eps,
+                self.alpha0, self.gamma_alpha, self._S, self._x_w, self._nn_buf, self._W_dot, self._V_dot, self._work,
+                self._LU, out)
+        b = out.copy()  # one fresh block per step; the diagnostics are views of it (layout K.OUT_BLOCKS)
+        s_y, s_e, s_mu, s_eps, s_z, s_cmd, s_tau, s_viol = self._blocks
+        k = 8 * p  # then α̂ (2), ‖Ŵ‖, ‖V̂‖, ok
+        diag = Diagnostics(y=b[s_y], e=b[s_e], mu=b[s_mu], eps=b[s_eps], z=b[s_z], W_norm=float(b[k + 2]),
+                           V_norm=float(b[k + 3]), alpha=b[k:k + 2], tau_cmd=b[s_cmd], violated=b[s_viol] != 0.0,
+                           ok=bool(b[k + 4]))
+        return b[s_tau], diag

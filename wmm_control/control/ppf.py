@@ -10,6 +10,9 @@ The time derivatives Ṙ_T and Φ̇ that (29)-(31) need are exact (tested agains
 
 An error on or outside the envelope (where T diverges) is clamped to a margin inside it and flagged, so no
 NaN ever leaves this module; the caller reports the violation.
+
+:meth:`PPF.evaluate` runs the compiled kernel :func:`wmm_control.control.kernels.ppf_evaluate` (the one the
+controller's step uses); T, S, ∂T, ∂²T below are the same formulas for arrays.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wmm_control.control import kernels
 from wmm_control.errors import ConfigError
 
 __all__ = ["PPF", "PPFState"]
@@ -64,6 +68,8 @@ class PPF:
         self._k = 1.0 / (2.0 * self.p)
         self._ab = self.a * self.b
         self._margin = CLAMP * (self.a + self.b)
+        self.packed = np.ascontiguousarray(np.vstack([self.a, self.b, self.p, self.mu0, self.mu_inf, self.lam]))
+        """Rows a, b, p, μ0, μ∞, λ: the parameter layout of :mod:`wmm_control.control.kernels`."""
 
     @property
     def size(self) -> int:
@@ -99,19 +105,7 @@ class PPF:
 
     def evaluate(self, t: float, e: np.ndarray, e_dot: np.ndarray) -> PPFState:
         """ε, ε̇, R_T, Ṙ_T, Λ, Φ, Φ̇ at time t for the error e and its rate ė (20)-(24)."""
-        mu, mu_dot, mu_ddot = self.envelope(t)
-        e_hat = e / mu
-        lo, hi = -self.a + self._margin, self.b - self._margin
-        violated = ~((e_hat > -self.a) & (e_hat < self.b))
-        e_hat = np.clip(e_hat, lo, hi)
-        eps = self.T(e_hat)
-        dT = self.dT(e_hat)
-        R_T = dT / mu  # (23)
-        Lam = -mu_dot / mu  # (24)
-        Phi = R_T * Lam
-        eps_dot = R_T * e_dot + Phi * (e_hat * mu)  # (22), with the clamped e when violated
-        e_hat_dot = (e_dot * mu - e_hat * mu * mu_dot) / mu**2
-        R_T_dot = self.d2T(e_hat) * e_hat_dot / mu - dT * mu_dot / mu**2
-        Lam_dot = -(mu_ddot * mu - mu_dot**2) / mu**2
-        Phi_dot = R_T_dot * Lam + R_T * Lam_dot
-        return PPFState(mu, mu_dot, mu_ddot, e_hat, eps, eps_dot, R_T, R_T_dot, Lam, Phi, Phi_dot, violated)
+        S = np.empty((12, self.size))
+        kernels.ppf_evaluate(float(t), np.ascontiguousarray(e, dtype=float), np.ascontiguousarray(e_dot, dtype=float),
+                             self.packed, CLAMP, S)
+        return PPFState(*S[:11], S[11] != 0.0)

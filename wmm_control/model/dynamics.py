@@ -13,6 +13,9 @@ slip along its heading f), and the arm rates. Projecting M q̈ + nle(q, q̇) + D
    M_a = S^T M S,\qquad C_a v = S^T (M \dot S v + \mathrm{nle}(q, S v)),\qquad
    D_a = S^T D S,\qquad B_a = S^T E_{act}.
 
+For s = 0 (types (2,0), (3,0)) S is constant and Ṡ = 0: D_a, B_a are cached, and Sᵀ M S, Sᵀ nle and the
+solve of (3) are one compiled kernel each (:func:`_reduce_s0`, :func:`_forward_s0`) on Pinocchio's output.
+
 Model (constant) and data (scratch) are kept apart as in Pinocchio. ``scale`` multiplies every mass, inertia,
 armature and damping: the designer's guess D̂ of (26) is this computation with ``model.nominal_scale``.
 """
@@ -21,7 +24,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
+from numba import njit
 
 from wmm_control.errors import ModelError
 from wmm_control.model.description import RobotDescription
@@ -38,6 +44,46 @@ class DynamicsTerms:
     n_a: np.ndarray
     D_a: np.ndarray
     B_a: np.ndarray
+
+
+@njit(cache=True)
+def _reduce_s0(M, S, M_a):
+    """M_a = Sᵀ M S (5) into M_a, reading only the upper triangle of M (what CRBA fills); S is the constant
+    basis for s = 0, or S(γ) at the current γ."""
+    nv, p = S.shape
+    MS = np.zeros((nv, p))
+    for k in range(nv):
+        for l in range(nv):
+            Mkl = M[k, l] if k <= l else M[l, k]
+            for j in range(p):
+                MS[k, j] += Mkl * S[l, j]
+    for i in range(p):
+        for j in range(p):
+            acc = 0.0
+            for k in range(nv):
+                acc += S[k, i] * MS[k, j]
+            M_a[i, j] = acc
+
+
+@njit(cache=True)
+def _forward_s0(M, nle, S, D_a, B_a, v, tau_a, tau_da, v_dot):
+    """v̇ of (3) for s = 0 into v_dot: M_a v̇ = B_a τ_a − Sᵀ nle − D_a v − τ_da, M_a = Sᵀ M S."""
+    p = S.shape[1]
+    M_a = np.empty((p, p))
+    _reduce_s0(M, S, M_a)
+    rhs = B_a @ tau_a - S.T @ nle - D_a @ v - tau_da
+    v_dot[:] = np.linalg.solve(M_a, rhs)
+
+
+@njit(cache=True)
+def _fill_q_full(q, s, z, iq_steer, iq_arm, qf):
+    """Pinocchio configuration from q = [x, y, φ, γ, q_r] into qf (wheel entries left as they are)."""
+    qf[0], qf[1], qf[2] = q[0], q[1], z
+    qf[3], qf[4], qf[5], qf[6] = 0.0, 0.0, math.sin(q[2] / 2.0), math.cos(q[2] / 2.0)  # x y z w
+    for k in range(iq_steer.size):
+        qf[iq_steer[k]] = q[3 + k]
+    for k in range(iq_arm.size):
+        qf[iq_arm[k]] = q[3 + s + k]
 
 
 class ReducedDynamics:
@@ -93,6 +139,15 @@ class ReducedDynamics:
             St = self._S_const.T
             self._D_a_const = St @ self.D_full @ self._S_const
             self._B_a_const = St @ self.E_act
+        self._qf = self._q0.copy()  # scratch configuration (wheel angles at their neutral value)
+        self._iq_steer_a = np.array(self._iq_steer, dtype=np.int64)
+        self._iq_arm_a = np.array(self._iq_arm, dtype=np.int64)
+        self._z = float(desc.chassis_height)
+
+    @property
+    def B_a_const(self) -> np.ndarray | None:
+        """B_a (5) when it is constant (s = 0), else None."""
+        return self._B_a_const if self._S_const is not None else None
 
     # -- velocity basis -----------------------------------------------------------------------------
     def S(self, gamma: np.ndarray) -> np.ndarray:
@@ -143,6 +198,30 @@ class ReducedDynamics:
         return qf
 
     # -- dynamics -----------------------------------------------------------------------------------
+    def _q_full_scratch(self, q: np.ndarray) -> np.ndarray:
+        """q_full(q) in the scratch array (overwritten by the next call)."""
+        _fill_q_full(q, self.desc.platform.s, self._z, self._iq_steer_a, self._iq_arm_a, self._qf)
+        return self._qf
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M_a(q) = Sᵀ M S of (5) alone."""
+        return self.mass_and_input(q)[0]
+
+    def input_matrix(self, q: np.ndarray) -> np.ndarray:
+        """B_a(q) = Sᵀ E_act of (5) alone (constant, and cached, for s = 0)."""
+        return self._B_a_const if self._S_const is not None else self.mass_and_input(q)[1]
+
+    def mass_and_input(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M_a(q), B_a(q)) of (5): what D̂ = J M̂_a⁻¹ B̂_a of (26) needs, without C_a v and D_a."""
+        if self._S_const is not None:
+            Sm, B_a = self._S_const, self._B_a_const
+        else:
+            Sm = self.S(q[3:3 + self.desc.platform.s])
+            B_a = Sm.T @ self.E_act
+        M_a = np.empty((self.p, self.p))
+        _reduce_s0(self._pin.crba(self.model, self.data, self._q_full_scratch(q)), Sm, M_a)
+        return M_a, B_a
+
     def mass_matrix_full(self, qf: np.ndarray) -> np.ndarray:
         """Joint-space mass matrix of the unconstrained multibody (symmetrised CRBA)."""
         M = np.array(self._pin.crba(self.model, self.data, qf))  # CRBA fills the upper triangle
@@ -151,12 +230,15 @@ class ReducedDynamics:
 
     def terms(self, q: np.ndarray, v: np.ndarray) -> DynamicsTerms:
         """M_a, C_a v, D_a, B_a of (3)-(5) at (q, v)."""
+        if self._S_const is not None:
+            Sm, pin = self._S_const, self._pin
+            qf = self._q_full_scratch(q)
+            M_a = np.empty((self.p, self.p))
+            _reduce_s0(pin.crba(self.model, self.data, qf), Sm, M_a)
+            nle = pin.nonLinearEffects(self.model, self.data, qf, Sm @ v)
+            return DynamicsTerms(M_a=M_a, n_a=Sm.T @ nle, D_a=self._D_a_const, B_a=self._B_a_const)
         qf = self.q_full(q)
         M = self.mass_matrix_full(qf)
-        if self._S_const is not None:
-            Sm = self._S_const
-            nle = self._pin.nonLinearEffects(self.model, self.data, qf, Sm @ v)
-            return DynamicsTerms(M_a=Sm.T @ M @ Sm, n_a=Sm.T @ nle, D_a=self._D_a_const, B_a=self._B_a_const)
         s, m = self.desc.platform.s, self.desc.platform.m
         gamma = q[3:3 + s]
         Sm = self.S(gamma)
@@ -170,7 +252,20 @@ class ReducedDynamics:
         Sm = self._S_const if self._S_const is not None else self.S(q[3:3 + self.desc.platform.s])
         return Sm[self._iv_wheel] @ v
 
-    def forward(self, q: np.ndarray, v: np.ndarray, tau_a: np.ndarray, tau_da: np.ndarray) -> np.ndarray:
-        """v̇ from (3): M_a v̇ = B_a τ_a − C_a v − D_a v − τ_da."""
+    def forward(self, q: np.ndarray, v: np.ndarray, tau_a: np.ndarray, tau_da: np.ndarray, *,
+                out: np.ndarray | None = None) -> np.ndarray:
+        """v̇ from (3): M_a v̇ = B_a τ_a − C_a v − D_a v − τ_da (into ``out`` when given, which is returned)."""
+        if self._S_const is not None:
+            Sm, pin = self._S_const, self._pin
+            qf = self._q_full_scratch(q)
+            M = pin.crba(self.model, self.data, qf)
+            nle = pin.nonLinearEffects(self.model, self.data, qf, Sm @ v)
+            v_dot = np.empty(self.p) if out is None else out
+            _forward_s0(M, nle, Sm, self._D_a_const, self._B_a_const, v, tau_a, tau_da, v_dot)
+            return v_dot
         T = self.terms(q, v)
-        return np.linalg.solve(T.M_a, T.B_a @ tau_a - T.n_a - T.D_a @ v - tau_da)
+        v_dot = np.linalg.solve(T.M_a, T.B_a @ tau_a - T.n_a - T.D_a @ v - tau_da)
+        if out is not None:
+            out[:] = v_dot
+            return out
+        return v_dot

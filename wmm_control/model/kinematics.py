@@ -12,11 +12,17 @@ Output (9): y = [P_R (2), γ¹ (m+s-2) | φ for (3,0), q_r (n)], with the virtua
 which is (10) with c_b = (x_b, y_b) (the arm base in the chassis frame). Its derivative in the body frame,
 u_b = Q η + E d bᵀη + E (d − c_b) γ̇², gives ẏ_P = R^T(φ) u_b, hence J (11); J̇v is u_b's drift (12)-(13).
 E = [[0, -1], [1, 0]] is the planar cross product ẑ ×.
+
+Constant-basis platforms (s = 0: types (2,0), (3,0)) have Q, b and d constant; h, J, J̇v and q̇ = H v are then
+one compiled kernel each (:func:`_outputs_s0`, :func:`_qdot_s0`) with K = Q + E d bᵀ precomputed.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from wmm_control.errors import SingularityError
 from wmm_control.model.description import RobotDescription
@@ -30,6 +36,55 @@ def rot_T(phi: float) -> np.ndarray:
     """R^T(φ): body-frame vectors to the world frame (R is world → body)."""
     c, s = np.cos(phi), np.sin(phi)
     return np.array([[c, -s], [s, c]])
+
+
+@njit(cache=True)
+def _outputs_s0(q, v, m, K, d, heading, y, J, Jdv):
+    r"""y = h(q) (9), J(q) (11) and J̇v (12) for s = 0 into y, J, Jdv: with u_b = K η, K = Q + E d bᵀ,
+    ẏ_P = R^T(φ) K η, J̇v = R^T(φ) φ̇ E u_b (the chassis turns u_b at φ̇ = bᵀη; Q, b, d are constant)."""
+    c, sn = math.cos(q[2]), math.sin(q[2])
+    y[0] = q[0] + (c * d[0] - sn * d[1])
+    y[1] = q[1] + (sn * d[0] + c * d[1])
+    J[:, :] = 0.0
+    Jdv[:] = 0.0
+    u0 = 0.0
+    u1 = 0.0
+    for i in range(m):
+        J[0, i] = c * K[0, i] - sn * K[1, i]
+        J[1, i] = sn * K[0, i] + c * K[1, i]
+        u0 += K[0, i] * v[i]
+        u1 += K[1, i] * v[i]
+    i = 2
+    if heading >= 0:  # (3,0): φ is an output, φ̇ = bᵀη with b = e_heading
+        y[2] = q[2]
+        J[2, heading] = 1.0
+        i = 3
+    for k in range(y.size - i):
+        y[i + k] = q[3 + k]
+        J[i + k, m + k] = 1.0
+    phidot = 0.0
+    for k in range(m):
+        phidot += K[2, k] * v[k]  # K's third row holds b
+    # J̇v = R^T φ̇ E u_b, E u_b = [-u1, u0]
+    Jdv[0] = phidot * (c * -u1 - sn * u0)
+    Jdv[1] = phidot * (sn * -u1 + c * u0)
+
+
+@njit(cache=True)
+def _qdot_s0(q, v, m, Qb, qd):
+    """q̇ = H(q) v (7) for s = 0: [R^T(φ) Q η, bᵀη, q̇_r] (Qb = [Q; bᵀ])."""
+    c, sn = math.cos(q[2]), math.sin(q[2])
+    ux = 0.0
+    uy = 0.0
+    w = 0.0
+    for i in range(m):
+        ux += Qb[0, i] * v[i]
+        uy += Qb[1, i] * v[i]
+        w += Qb[2, i] * v[i]
+    qd[0] = c * ux - sn * uy
+    qd[1] = sn * ux + c * uy
+    qd[2] = w
+    qd[3:] = v[m:]
 
 
 class OutputMap:
@@ -60,6 +115,18 @@ class OutputMap:
         # Row index of each output block
         self._i_extra = 2
         self._i_arm = self.p - self.n
+        # s = 0: Q, b, d constant; K = [Q + E d bᵀ; bᵀ] for the compiled kernels
+        self._s0 = self.s == 0
+        if self._s0:
+            g0 = np.zeros(0)
+            Q0, b0 = self.platform.Q(g0, desc.params), self.platform.b(g0, desc.params)
+            self._d_s0 = self.c_b + self.d0
+            self._K_s0 = np.vstack([Q0 + np.outer(E @ self._d_s0, b0), b0])
+            self._Qb_s0 = np.vstack([Q0, b0])
+            self._heading_s0 = int(np.flatnonzero(b0)[0]) if self.platform.heading_output else -1
+            if self.platform.heading_output and not np.array_equal(b0, np.eye(self.m)[self._heading_s0]):
+                raise ValueError(f"{desc.path}: heading output needs b = a unit vector, got {b0}")
+            self._y_buf, self._J_buf, self._Jdv_buf = np.empty(self.p), np.empty((self.p, self.p)), np.empty(self.p)
 
     # -- pieces --------------------------------------------------------------------------------------
     def d(self, gamma: np.ndarray) -> np.ndarray:
@@ -68,6 +135,28 @@ class OutputMap:
             return self.c_b + self.d0
         c, s = np.cos(gamma[self.g2]), np.sin(gamma[self.g2])
         return self.c_b + np.array([c * self.d0[0] - s * self.d0[1], s * self.d0[0] + c * self.d0[1]])
+
+    def evaluate_into(self, q: np.ndarray, v: np.ndarray, y: np.ndarray, J: np.ndarray, Jdv: np.ndarray,
+                      *, with_Jdot_v: bool = True) -> None:
+        """h(q), J(q) and (if ``with_Jdot_v``) J̇v into preallocated arrays (p, p×p, p): the controller's call."""
+        if self._s0:
+            _outputs_s0(q, v, self.m, self._K_s0, self._d_s0, self._heading_s0, y, J, Jdv)
+            return
+        y[:] = self.h(q)
+        J[:] = self.J(q)
+        if with_Jdot_v:
+            Jdv[:] = self.Jdot_v(q, v)
+
+    def qdot(self, q: np.ndarray, v: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
+        """q̇ = H(q) v (7), into ``out`` when given (and returned), else a fresh array."""
+        if self._s0:
+            qd = np.empty(q.size) if out is None else out
+            _qdot_s0(q, v, self.m, self._Qb_s0, qd)
+            return qd
+        if out is None:
+            return self.H(q) @ v
+        np.dot(self.H(q), v, out=out)
+        return out
 
     def H(self, q: np.ndarray) -> np.ndarray:
         """H(q_v) of (7): q̇ = H v."""
@@ -82,6 +171,10 @@ class OutputMap:
 
     def h(self, q: np.ndarray) -> np.ndarray:
         """y = h(q) of (9)."""
+        if self._s0:
+            _outputs_s0(q, np.zeros(self.p), self.m, self._K_s0, self._d_s0, self._heading_s0, self._y_buf,
+                        self._J_buf, self._Jdv_buf)
+            return self._y_buf.copy()
         gamma = q[3:3 + self.s]
         y = np.empty(self.p)
         y[0:2] = q[0:2] + rot_T(q[2]) @ self.d(gamma)
@@ -97,6 +190,10 @@ class OutputMap:
 
     def J(self, q: np.ndarray) -> np.ndarray:
         """J(q) of (11): ẏ = J v."""
+        if self._s0:
+            _outputs_s0(q, np.zeros(self.p), self.m, self._K_s0, self._d_s0, self._heading_s0, self._y_buf,
+                        self._J_buf, self._Jdv_buf)
+            return self._J_buf.copy()
         m, s = self.m, self.s
         gamma = q[3:3 + s]
         prm = self.desc.params
@@ -118,6 +215,10 @@ class OutputMap:
 
     def Jdot_v(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """J̇(q, q̇) v, the velocity-product part of ÿ in (12): ÿ = J v̇ + J̇v."""
+        if self._s0:
+            _outputs_s0(q, v, self.m, self._K_s0, self._d_s0, self._heading_s0, self._y_buf, self._J_buf,
+                        self._Jdv_buf)
+            return self._Jdv_buf.copy()
         m, s = self.m, self.s
         gamma = q[3:3 + s]
         prm = self.desc.params

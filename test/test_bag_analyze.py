@@ -1,0 +1,138 @@
+"""Analysis without DDS: a bag written as the nodes write it (ROS interface contract) from a headless run must
+give back that run's time series and metrics; figures are produced from bags and from `wmm run` output."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.typesys import Stores, get_typestore
+
+from wmm_control.bag.analysis import analyze, load_run
+from wmm_control.bag.errors import BagError
+from wmm_control.bag.figures import FIGURES
+from wmm_control.bag.topics import STACK_TOPICS
+from wmm_control.bag.writer import BagWriter
+from wmm_control.model.description import load_description
+from wmm_control.nodes.messages import internal_names
+from wmm_control.runner import build_experiment, run, save
+from wmm_control.scenario import load_scenario
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+T = TS.types
+CONFIG = "config/paper_fig5_9.yaml"
+DURATION = 0.6
+
+
+@pytest.fixture(scope="module")
+def headless():
+    """A short headless run of the paper scenario: (scenario, experiment, time series, metrics)."""
+    scn = load_scenario(CONFIG)
+    exp = build_experiment(scn, duration=DURATION)
+    ts, metrics = run(exp, progress=False)
+    return scn, exp, ts, metrics
+
+
+def _time(t_ns):
+    return T["builtin_interfaces/msg/Time"](*divmod(int(t_ns), 1_000_000_000))
+
+
+def _header(t_ns, frame=""):
+    return T["std_msgs/msg/Header"](_time(t_ns), frame)
+
+
+def write_stack_bag(path, scn, exp, ts, metrics, *, params=True):
+    """The bag the stack would record for this run: /clock, /joint_states, /odom, commands, internals."""
+    desc = load_description(scn.sim["model.description"])
+    outputs, actuators = exp.nominal.outputs.output_names, list(desc.actuators)
+    names = internal_names(outputs, actuators, ts["alpha"].shape[1])
+    joints = [w.joint for w in desc.wheels] + list(desc.steer_joints) + list(desc.arm_joints)
+    eff_idx = [joints.index(j) for j in desc.actuator_joints]
+    m, nw = desc.platform.m, len(desc.wheels)
+    w = BagWriter(path)
+    conn = {t: w.add_topic(t, STACK_TOPICS[t].msgtype, offered_qos=[STACK_TOPICS[t].qos]) for t in
+            ("/clock", "/joint_states", "/odom", "/wmm_controller/commands", "/wmm_controller/internals")}
+    dt_ns = int(round(scn.sim["dt"] * 1e9))
+    for k in range(len(ts["t"])):
+        t_ns = k * dt_ns
+        q, v = ts["q"][k], ts["v"][k]
+        w.write(conn["/clock"], t_ns, bytes(TS.serialize_cdr(T["rosgraph_msgs/msg/Clock"](_time(t_ns)),
+                                                             "rosgraph_msgs/msg/Clock")))
+        eff = np.zeros(len(joints))
+        if k:
+            eff[eff_idx] = ts["tau"][k - 1]
+        js = T["sensor_msgs/msg/JointState"](_header(t_ns), joints, np.r_[np.zeros(nw), q[3:]],
+                                             np.r_[np.zeros(nw), v[m:]], eff)
+        w.write(conn["/joint_states"], t_ns, bytes(TS.serialize_cdr(js, "sensor_msgs/msg/JointState")))
+        V3, P = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Pose"]
+        pose = P(T["geometry_msgs/msg/Point"](q[0], q[1], desc.chassis_height),
+                 T["geometry_msgs/msg/Quaternion"](0.0, 0.0, math.sin(q[2] / 2), math.cos(q[2] / 2)))
+        A = np.vstack([desc.platform.Q(q[3:3 + desc.platform.s], desc.params),
+                       desc.platform.b(q[3:3 + desc.platform.s], desc.params)])
+        u = A @ v[:m]
+        od = T["nav_msgs/msg/Odometry"](_header(t_ns, "odom"), "base_link",
+                                        T["geometry_msgs/msg/PoseWithCovariance"](pose, np.zeros(36)),
+                                        T["geometry_msgs/msg/TwistWithCovariance"](
+                                            T["geometry_msgs/msg/Twist"](V3(u[0], u[1], 0.0), V3(0.0, 0.0, u[2])),
+                                            np.zeros(36)))
+        w.write(conn["/odom"], t_ns, bytes(TS.serialize_cdr(od, "nav_msgs/msg/Odometry")))
+        lay = T["std_msgs/msg/MultiArrayLayout"]([T["std_msgs/msg/MultiArrayDimension"]("actuators", 4, 4)], 0)
+        cmd = T["std_msgs/msg/Float64MultiArray"](lay, ts["tau"][k].copy())
+        w.write(conn["/wmm_controller/commands"], t_ns, bytes(TS.serialize_cdr(cmd, "std_msgs/msg/Float64MultiArray")))
+        vals = np.concatenate([ts[s][k] for s in ("y", "y_d", "e", "mu", "eps", "z", "tau_cmd", "tau")]
+                              + [[ts["W_norm"][k], ts["V_norm"][k]], ts["alpha"][k], [1.0, 0.0]])
+        internals = T["sensor_msgs/msg/JointState"](_header(t_ns), names, vals, np.zeros(0), np.zeros(0))
+        w.write(conn["/wmm_controller/internals"], t_ns, bytes(TS.serialize_cdr(internals, "sensor_msgs/msg/JointState")))
+    w.set_custom_data("wmm.scenario", scn.name)
+    if params:
+        w.set_custom_data("wmm.params", yaml.safe_dump(scn.to_params_file()))
+    w.set_custom_data("wmm.wall_s", repr(metrics["wall_s"]))
+    w.close()
+
+
+def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headless):
+    """read → every time series of `wmm run` (t, y, …, tau applied, q, v) and metrics.json equal to the run's
+    (same keys; numbers to 1e-12): the reader joins internals, states and efforts as the contract says."""
+    scn, exp, ts, metrics = headless
+    write_stack_bag(tmp_path / "bag", scn, exp, ts, metrics)
+    r = load_run(tmp_path / "bag")
+    for key in ts:
+        assert r.ts[key].shape == ts[key].shape, key
+        assert np.allclose(r.ts[key], ts[key], rtol=1e-12, atol=1e-12), key
+    assert np.array_equal(r.ts["t"], ts["t"])  # t_k = k dt, exactly as the runner computes it
+    assert set(r.metrics) == set(metrics)
+    for key, val in metrics.items():
+        if isinstance(val, (str, bool)) or (isinstance(val, list) and val and isinstance(val[0], str)):
+            assert r.metrics[key] == val, key
+        else:
+            assert np.allclose(r.metrics[key], val, rtol=1e-12, atol=0), key
+
+
+def test_bag_without_parameters_needs_a_scenario(tmp_path, headless):
+    """A bag that does not carry its parameters (e.g. from `ros2 bag record`) is refused with the remedy, and
+    analysed with --config."""
+    scn, exp, ts, metrics = headless
+    write_stack_bag(tmp_path / "bag", scn, exp, ts, metrics, params=False)
+    with pytest.raises(BagError, match="--config"):
+        load_run(tmp_path / "bag")
+    r = load_run(tmp_path / "bag", config=CONFIG, overrides=[f"sim.duration={DURATION}"])
+    assert r.metrics["steps"] == metrics["steps"]
+    assert np.allclose(r.metrics["rms_error"], metrics["rms_error"], rtol=1e-12)
+
+
+def test_figures_from_a_bag_and_from_wmm_run_output(tmp_path, headless):
+    """`analyze` writes metrics.json and Figs 5-9 as PNG from a bag; with --compare also Fig. 10; the same
+    figures come from a `wmm run` folder (timeseries.npz)."""
+    scn, exp, ts, metrics = headless
+    write_stack_bag(tmp_path / "bag", scn, exp, ts, metrics)
+    run_, paths = analyze(tmp_path / "bag", tmp_path / "an", compare=tmp_path / "bag")
+    assert [p.name for p in paths] == list(FIGURES) + ["fig10_comparison.png"]
+    for p in paths:
+        data = p.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, p
+    assert json.loads((tmp_path / "an" / "metrics.json").read_text())["steps"] == metrics["steps"]
+    save(tmp_path / "run", ts, metrics)
+    run2, paths2 = analyze(tmp_path / "run", tmp_path / "an2")
+    assert run2.kind == "timeseries" and [p.name for p in paths2] == list(FIGURES)
+    assert run2.metrics == metrics

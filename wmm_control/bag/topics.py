@@ -1,0 +1,87 @@
+"""The topics of the stack as a bag sees them: names, Jazzy type names, the QoS the contract offers.
+
+ROS-free (no rclpy): the recorder and the replay convert these with :mod:`wmm_control.bag.ros`.
+The table is the ROS interface contract (README / DESIGN.md "Data flow and timing"):
+all streams RELIABLE, KEEP_LAST 10, VOLATILE, except /reference (TRANSIENT_LOCAL depth 1, so that a late
+controller gets the current preview window).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+__all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "CLOCK", "JOINT_STATES", "ODOM",
+           "REFERENCE", "COMMANDS", "INTERNALS", "DIAGNOSTICS", "contract_qos", "clock_ns", "header_stamp_ns"]
+
+CLOCK = "/clock"
+JOINT_STATES = "/joint_states"
+ODOM = "/odom"
+REFERENCE = "/reference"
+COMMANDS = "/wmm_controller/commands"
+INTERNALS = "/wmm_controller/internals"
+DIAGNOSTICS = "/diagnostics"
+
+_DEFAULT_TIME = QosTime(0, 0)  # rmw's "unspecified": the DDS default (infinite deadline, lifespan, lease)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic: its message type (``pkg/msg/Name``) and the QoS its publisher offers."""
+
+    name: str
+    msgtype: str
+    depth: int = 10
+    transient_local: bool = False
+
+    @property
+    def qos(self) -> Qos:
+        """The offered QoS of the contract, as a rosbags :class:`~rosbags.interfaces.Qos`."""
+        return contract_qos(depth=self.depth, transient_local=self.transient_local)
+
+
+def contract_qos(*, depth: int = 10, transient_local: bool = False) -> Qos:
+    """RELIABLE, KEEP_LAST ``depth``, VOLATILE (or TRANSIENT_LOCAL), DDS defaults for the rest."""
+    return Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE,
+               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+               _DEFAULT_TIME, _DEFAULT_TIME, QosLiveliness.AUTOMATIC, _DEFAULT_TIME, False)
+
+
+STACK_TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
+    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock"),
+    TopicSpec(JOINT_STATES, "sensor_msgs/msg/JointState"),
+    TopicSpec(ODOM, "nav_msgs/msg/Odometry"),
+    TopicSpec(REFERENCE, "trajectory_msgs/msg/JointTrajectory", depth=1, transient_local=True),
+    TopicSpec(COMMANDS, "std_msgs/msg/Float64MultiArray"),
+    TopicSpec(INTERNALS, "sensor_msgs/msg/JointState"),
+    TopicSpec(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"),
+)}
+
+# What the recorder records by default: the stack, plus live parameter changes and the nodes' logs.
+DEFAULT_TOPICS: dict[str, TopicSpec] = {
+    **STACK_TOPICS,
+    "/parameter_events": TopicSpec("/parameter_events", "rcl_interfaces/msg/ParameterEvent", depth=1000),
+    "/rosout": TopicSpec("/rosout", "rcl_interfaces/msg/Log", depth=1000),
+}
+
+# The streams of the closed loop: the recorder is "ready" when it is matched to a publisher on each.
+READY_TOPICS = (JOINT_STATES, ODOM, REFERENCE, COMMANDS, INTERNALS)
+
+_CLOCK = struct.Struct("<iI")
+_CLOCK_BE = struct.Struct(">iI")
+
+
+def clock_ns(data: bytes | memoryview) -> int:
+    """Sim time [ns] carried by a serialized rosgraph_msgs/Clock (CDR: 4-byte encapsulation, int32 sec, uint32 ns).
+
+    Parsed in place (no message decode): the recorder needs it for every /clock message. The same bytes
+    are the header stamp of any message whose first field is a std_msgs/Header (:func:`header_stamp_ns`).
+    """
+    little = data[1] & 1  # encapsulation id 0x0001 = CDR_LE, 0x0000 = CDR_BE
+    sec, nsec = (_CLOCK if little else _CLOCK_BE).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+header_stamp_ns = clock_ns

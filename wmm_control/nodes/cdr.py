@@ -1,0 +1,272 @@
+"""The per-step messages in serialized (CDR) form, read and written in place without rclpy message objects.
+
+Every control step carries /clock, /joint_states, /odom, a command and an internals message. Turning them
+into rclpy message objects costs more than the rest of a tick's message handling (an Odometry, with its two
+36-double covariances, takes about 70 µs to deserialize in Python; unpacking its fields here about 3 µs).
+So the controller subscribes to the state raw and reads the few fields it needs, the sim reads commands
+raw, and the writers serialize a message once and then only overwrite its numbers (numpy views into the
+bytes). Other nodes see ordinary messages. Layout: XCDR1 as ROS 2 uses it — a 4-byte encapsulation header
+(0x00 0x01 = little endian), then the fields in order, each primitive aligned to its size relative to the
+end of that header; strings are a uint32 length (including the NUL) and the bytes; sequences a uint32
+count and the elements (aligned only when there is at least one). Tests check both directions against
+rclpy's own serializer.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+__all__ = ["CdrError", "read_odometry", "read_joint_state", "read_float64_array", "JointStateReader", "decode_names",
+           "JointStateWriter", "Float64ArrayWriter", "StateWriter"]
+
+_HEAD = 4  # encapsulation header
+
+
+class CdrError(ValueError):
+    """The bytes are not a well-formed message of the expected type."""
+
+
+def _align(off: int, n: int) -> int:
+    return _HEAD + ((off - _HEAD + n - 1) & ~(n - 1))
+
+
+def _endian(buf) -> str:
+    if len(buf) < _HEAD or buf[0] != 0 or buf[1] not in (0, 1):
+        raise CdrError("not a plain CDR encapsulation")
+    return "<" if buf[1] == 1 else ">"
+
+
+def _skip_string(buf, off: int, e: str) -> int:
+    off = _align(off, 4)
+    (n,) = struct.unpack_from(e + "I", buf, off)
+    end = off + 4 + n
+    if end > len(buf):
+        raise CdrError("string runs past the end")
+    return end
+
+
+def read_odometry(buf) -> tuple[int, tuple[float, ...]]:
+    """(stamp [ns], (x, y, q_x, q_y, q_z, q_w, v_x, v_y, ω_z)) of a serialized nav_msgs/Odometry."""
+    try:
+        e = _endian(buf)
+        sec, nsec = struct.unpack_from(e + "iI", buf, _HEAD)
+        off = _skip_string(buf, _HEAD + 8, e)  # header.frame_id
+        off = _skip_string(buf, off, e)  # child_frame_id
+        off = _align(off, 8)
+        x, y, _, qx, qy, qz, qw = struct.unpack_from(e + "7d", buf, off)
+        vx, vy, _, _, _, wz = struct.unpack_from(e + "6d", buf, off + 8 * (7 + 36))
+    except struct.error as err:
+        raise CdrError(f"truncated Odometry ({err})") from err
+    return sec * 1_000_000_000 + nsec, (x, y, qx, qy, qz, qw, vx, vy, wz)
+
+
+def _parse_joint_state(buf) -> tuple[int, int, int, int, tuple[int, int], tuple[int, int], str]:
+    """(stamp [ns], name list start, end, name count, (offset, length) of position and of velocity, endianness)."""
+    try:
+        e = _endian(buf)
+        sec, nsec = struct.unpack_from(e + "iI", buf, _HEAD)
+        off = _skip_string(buf, _HEAD + 8, e)  # header.frame_id
+        names_start = off = _align(off, 4)
+        (count,) = struct.unpack_from(e + "I", buf, off)
+        off += 4
+        for _ in range(count):
+            off = _skip_string(buf, off, e)
+        names_end = off
+        offsets = []
+        for _ in range(2):  # position, velocity
+            off = _align(off, 4)
+            (n,) = struct.unpack_from(e + "I", buf, off)
+            if n not in (count, 0):
+                raise CdrError("position / velocity must have one entry per name (or none)")
+            off += 4
+            if n:
+                off = _align(off, 8)
+            if off + 8 * n > len(buf):
+                raise CdrError("sequence runs past the end")
+            offsets.append((off, n))
+            off += 8 * n
+    except struct.error as err:
+        raise CdrError(f"truncated JointState ({err})") from err
+    return sec * 1_000_000_000 + nsec, names_start, names_end, count, offsets[0], offsets[1], e
+
+
+def read_joint_state(buf) -> tuple[int, bytes, int, np.ndarray, np.ndarray]:
+    """(stamp [ns], the serialized name list, name count, position, velocity) of a sensor_msgs/JointState.
+
+    Position and velocity have one entry per name or none (CdrError otherwise); they are read-only views
+    into ``buf``.
+    """
+    t_ns, n0, n1, count, (p_off, p_n), (v_off, v_n), e = _parse_joint_state(buf)
+    return (t_ns, bytes(buf[n0:n1]), count, np.frombuffer(buf, dtype=e + "f8", count=p_n, offset=p_off),
+            np.frombuffer(buf, dtype=e + "f8", count=v_n, offset=v_off))
+
+
+def read_float64_array(buf) -> np.ndarray:
+    """The data of a serialized std_msgs/Float64MultiArray (the layout is skipped), a read-only view."""
+    try:
+        e = _endian(buf)
+        (ndim,) = struct.unpack_from(e + "I", buf, _HEAD)
+        off = _HEAD + 4
+        for _ in range(ndim):
+            off = _skip_string(buf, off, e)  # label
+            off = _align(off, 4) + 8  # size, stride
+        off = _align(off, 4) + 4  # data_offset
+        (n,) = struct.unpack_from(e + "I", buf, off)
+        off += 4
+        if n:
+            off = _align(off, 8)
+        if off + 8 * n > len(buf):
+            raise CdrError("data runs past the end")
+    except struct.error as err:
+        raise CdrError(f"truncated Float64MultiArray ({err})") from err
+    return np.frombuffer(buf, dtype=e + "f8", count=n, offset=off)
+
+
+class JointStateReader:
+    """:func:`read_joint_state` with a fast path: while a message has the same size and the same header
+    frame and name list as the last one, its position and velocity are unpacked at the known offsets.
+    Position and velocity have one entry per name, or none."""
+
+    def __init__(self):
+        self._key: bytes | None = None
+        self._size = -1
+        self._names_end = 0
+        self._pos_fmt = self._vel_fmt = struct.Struct("<0d")
+        self._pos_off = self._vel_off = 0
+        self.names: list[str] = []
+
+    def read(self, buf) -> tuple[int, tuple[float, ...], tuple[float, ...], bool]:
+        """(stamp [ns], position, velocity, whether the name list changed); ``names`` is the name list."""
+        if len(buf) == self._size and buf[12:self._names_end] == self._key:
+            sec, nsec = struct.unpack_from("<iI", buf, _HEAD)
+            return (sec * 1_000_000_000 + nsec, self._pos_fmt.unpack_from(buf, self._pos_off),
+                    self._vel_fmt.unpack_from(buf, self._vel_off), False)
+        t_ns, n0, n1, count, (p_off, p_n), (v_off, v_n), e = _parse_joint_state(buf)
+        if e != "<":
+            raise CdrError("big-endian JointState is not supported")
+        try:
+            self.names = decode_names(bytes(buf[n0:n1]))
+        except (struct.error, UnicodeDecodeError) as err:
+            raise CdrError(f"bad name list ({err})") from err
+        self._size, self._names_end, self._key = len(buf), n1, bytes(buf[12:n1])
+        self._pos_fmt, self._vel_fmt = struct.Struct(f"<{p_n}d"), struct.Struct(f"<{v_n}d")
+        self._pos_off, self._vel_off = p_off, v_off
+        return t_ns, self._pos_fmt.unpack_from(buf, p_off), self._vel_fmt.unpack_from(buf, v_off), True
+
+
+def decode_names(names: bytes) -> list[str]:
+    """The strings of a serialized name list (as returned by :func:`read_joint_state`), little endian."""
+    (count,) = struct.unpack_from("<I", names, 0)
+    out, off = [], 4
+    for _ in range(count):
+        off = (off + 3) & ~3  # names_start is 4-aligned relative to the payload
+        (n,) = struct.unpack_from("<I", names, off)
+        out.append(names[off + 4:off + 4 + n - 1].decode())
+        off += 4 + n
+    return out
+
+
+class _Writer:
+    """Little-endian XCDR1 writer that records where the numbers it will overwrite later are."""
+
+    def __init__(self):
+        self.buf = bytearray(b"\x00\x01\x00\x00")
+
+    def pad(self, n: int) -> None:
+        self.buf += bytes(_align(len(self.buf), n) - len(self.buf))
+
+    def u32(self, x: int) -> int:
+        self.pad(4)
+        off = len(self.buf)
+        self.buf += struct.pack("<I", x)
+        return off
+
+    def stamp(self) -> int:
+        off = len(self.buf)
+        self.buf += bytes(8)
+        return off
+
+    def string(self, s: str) -> None:
+        raw = s.encode() + b"\x00"
+        self.u32(len(raw))
+        self.buf += raw
+
+    def doubles(self, n: int) -> int:
+        self.pad(8)
+        off = len(self.buf)
+        self.buf += bytes(8 * n)
+        return off
+
+    def double_seq(self, n: int) -> int:
+        self.u32(n)
+        return self.doubles(n) if n else len(self.buf)
+
+
+class JointStateWriter:
+    """A sensor_msgs/JointState with fixed names, serialized once; ``position``, ``velocity``, ``effort``
+    are numpy views (sizes given) that write the message in place; ``data`` is the serialized message."""
+
+    def __init__(self, names: list[str], sizes: tuple[int, int, int], frame_id: str = ""):
+        w = _Writer()
+        self._stamp = w.stamp()
+        w.string(frame_id)
+        w.u32(len(names))
+        for nm in names:
+            w.string(nm)
+        offs = [w.double_seq(n) for n in sizes]
+        self.data = w.buf
+        self.position, self.velocity, self.effort = (np.frombuffer(self.data, dtype="<f8", count=n, offset=o)
+                                                     for n, o in zip(sizes, offs))
+
+    def set_stamp(self, t_ns: int) -> None:
+        """Stamp the message with t [ns]."""
+        struct.pack_into("<iI", self.data, self._stamp, *divmod(int(t_ns), 1_000_000_000))
+
+
+class Float64ArrayWriter:
+    """A std_msgs/Float64MultiArray with one dimension (label, n, n); ``values`` writes its data in place."""
+
+    def __init__(self, label: str, n: int):
+        w = _Writer()
+        w.u32(1)  # layout.dim: one MultiArrayDimension
+        w.string(label)
+        w.u32(n)  # size
+        w.u32(n)  # stride
+        w.u32(0)  # layout.data_offset
+        off = w.double_seq(n)
+        self.data = w.buf
+        self.values = np.frombuffer(self.data, dtype="<f8", count=n, offset=off)
+
+
+class StateWriter:
+    """The sim's /joint_states and /odom, serialized once; ``set_stamp`` and the numpy views overwrite them.
+
+    ``js`` and ``odom`` are the serialized messages (bytearrays, published as ``bytes``); the views
+    ``pos``, ``vel``, ``eff`` (per joint) and ``pose`` = [x, y, z, q_x, q_y, q_z, q_w], ``twist`` =
+    [v_x, v_y, v_z, ω_x, ω_y, ω_z] write into them.
+    """
+
+    def __init__(self, names: list[str], *, frame_id: str = "odom", child_frame_id: str = "base_link"):
+        n = len(names)
+        self._js = JointStateWriter(names, (n, n, n))
+        self.js = self._js.data
+        self.pos, self.vel, self.eff = self._js.position, self._js.velocity, self._js.effort
+        w = _Writer()
+        self._odom_stamp = w.stamp()
+        w.string(frame_id)
+        w.string(child_frame_id)
+        pose = w.doubles(7)
+        w.doubles(36)
+        twist = w.doubles(6)
+        w.doubles(36)
+        self.odom = w.buf
+        self.pose = np.frombuffer(self.odom, dtype="<f8", count=7, offset=pose)
+        self.twist = np.frombuffer(self.odom, dtype="<f8", count=6, offset=twist)
+        self.pose[6] = 1.0
+
+    def set_stamp(self, t_ns: int) -> None:
+        """Stamp both messages with t [ns]."""
+        self._js.set_stamp(t_ns)
+        struct.pack_into("<iI", self.odom, self._odom_stamp, *divmod(int(t_ns), 1_000_000_000))

@@ -1,0 +1,35 @@
+"""`wmm analyze BAG --out DIR`: metrics.json (the schema of `wmm run`) + the paper's Figs 5-9 (PNG);
+with ``--compare BAG2``, Fig. 10. BAG may also be the DIR (or timeseries.npz) of a `wmm run`."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["add_arguments", "main"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of `wmm analyze`."""
+    p.add_argument("bag", help="bag folder, or a `wmm run` output folder / timeseries.npz")
+    p.add_argument("--compare", metavar="BAG2", help="a second run (e.g. controller (71)) for Fig. 10")
+    p.add_argument("--out", required=True, help="output folder: metrics.json, figures/*.png")
+    p.add_argument("--config", help="scenario, when the bag does not carry its parameters")
+    p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override a recorded parameter (repeatable)")
+    p.add_argument("--no-figures", action="store_true", help="metrics.json only")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Analyse; print the summary table and where the files are."""
+    from wmm_control.bag.analysis import analyze
+    from wmm_control.bag.summary import summary_table
+
+    run, paths = analyze(args.bag, args.out, compare=args.compare, config=args.config, overrides=args.set,
+                         figures=not args.no_figures)
+    print(summary_table(run.metrics))
+    for note in run.notes:
+        print(f"note: {note}")
+    out = Path(args.out)
+    print(f"wrote {out / 'metrics.json'}" + (f" and {len(paths)} figures in {out / 'figures'}" if paths else ""))
+    return 0

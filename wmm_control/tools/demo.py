@@ -1,0 +1,265 @@
+"""`wmm demo`: the whole ROS 2 stack as four processes over DDS, lockstep, recorded, then analysed.
+
+1. The scenario is loaded and checked exactly as `wmm run` checks it (nothing starts on a bad config).
+2. DIR/params.yaml = the scenario in force (+ the sim's ``wait_for_subscribers: [wmm_recorder]`` and the
+   recorder's section); every node gets ``--ros-args --params-file DIR/params.yaml``.
+3. recorder → controller → reference → sim; a progress bar follows the sim time (the sim's /diagnostics).
+4. The sim exits after ``duration``; the recorder completes the bag by itself; the others are stopped.
+5. DIR/metrics.json and DIR/figures/*.png from the bag alone (`wmm analyze`); a summary table.
+
+Ctrl-C stops every process and still leaves a valid bag (DIR/bag).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from wmm_control.scenario import nest
+from wmm_control.tools.stack import START_ORDER, NodeProcess, child_environment, executable, stop_all
+
+__all__ = ["add_arguments", "main", "DEFAULT_CONFIG"]
+
+DEFAULT_CONFIG = "config/paper_fig5_9.yaml"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of `wmm demo`."""
+    p.add_argument("--config", default=DEFAULT_CONFIG, help=f"scenario (default {DEFAULT_CONFIG})")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's wmm_sim.duration)")
+    p.add_argument("--out", help="output folder (must not hold a bag yet); default: a new folder under bags/")
+    p.add_argument("--plant", choices=("ideal", "mujoco"), help="override wmm_sim.plant")
+    p.add_argument("--controller", choices=("neural_ppf", "passivity_arc"), help="override wmm_controller.controller")
+    p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override one parameter (repeatable), as in `wmm run`")
+    p.add_argument("--no-figures", action="store_true", help="metrics only")
+    p.add_argument("--check-headless", action="store_true",
+                   help="also run `wmm run` in this process and compare the metrics (they must agree to 1e-6)")
+    p.add_argument("--timeout", type=float, help="give up after this many wall seconds (default 120 + 60 per sim s)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: when stderr is a terminal)")
+
+
+def _params_file(scn, out: Path, bag: Path) -> Path:
+    """The scenario as one ROS 2 params file for the four nodes (empty lists left out: ROS cannot type them,
+    and they are the 'derive it' defaults the nodes declare anyway)."""
+    doc = {}
+    for node, flat in scn.params.items():
+        doc[node] = {"ros__parameters": nest({k: v for k, v in flat.items() if v != []})}
+    doc["wmm_sim"]["ros__parameters"]["wait_for_subscribers"] = ["wmm_recorder"]
+    doc["wmm_recorder"] = {"ros__parameters": {"output": str(bag), "scenario": scn.name,
+                                               "scenario_file": str(out / "params.yaml")}}
+    path = out / "params.yaml"
+    path.write_text(f"# wmm demo: the scenario {scn.name} as run (from {scn.path})\n"
+                    + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+    return path
+
+
+def _out_dir(args, scn) -> Path:
+    if args.out:
+        out = Path(args.out)
+        if (out / "bag").exists():
+            from wmm_control.bag.errors import BagError
+
+            raise BagError(f"{out / 'bag'} exists already: a bag is never overwritten (choose another --out)")
+        return out
+    from wmm_sim.nodes.recorder_node import bag_name
+
+    base = Path("bags") / bag_name(scn.name)
+    out, i = base, 1
+    while out.exists():
+        i += 1
+        out = base.with_name(f"{base.name}_{i}")
+    return out
+
+
+class _Progress:
+    """Sim time from the sim's /diagnostics (1 Hz, stamped with sim time): a bar, or a line per 10 %."""
+
+    def __init__(self, total_s: float, enabled: bool | None):
+        self.total, self.t, self._next = total_s, 0.0, 0.1
+        if enabled is None:
+            enabled = sys.stderr.isatty()
+        self.bar = None
+        if enabled:
+            try:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=round(total_s, 3), unit="sim s", desc="demo", leave=False,
+                                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s "
+                                           "[{elapsed}<{remaining}]")
+            except ImportError:
+                pass
+
+    def update(self, t: float) -> None:
+        if t <= self.t:
+            return
+        if self.bar is not None:
+            self.bar.update(min(t, self.total) - min(self.t, self.total))
+        elif self.total > 0 and t / self.total >= self._next:
+            print(f"  sim time {t:.1f} / {self.total:.1f} s", flush=True)
+            self._next += 0.1
+        self.t = t
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None) -> str:
+    """Spin a small observer node until the sim exits; '' on success, else what went wrong."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    rclpy.init()
+    node = rclpy.create_node("wmm_demo")
+    bar = _Progress(total_s, progress)
+
+    def on_diag(msg):
+        if any(s.name.startswith("wmm_sim") for s in msg.status):
+            bar.update(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag,
+                             QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    t_end = time.monotonic() + timeout_s
+    problem = ""
+    try:
+        while nodes["sim_node"].alive():
+            rclpy.spin_once(node, timeout_sec=0.2)
+            dead = [n for n in ("recorder_node", "controller_node", "reference_node") if not nodes[n].alive()]
+            if dead and not nodes["sim_node"].wait(5.0):  # (the recorder ends as soon as the sim's
+                problem = f"{dead[0]} exited early (code {nodes[dead[0]].returncode})"  # node is gone)
+                break
+            if time.monotonic() > t_end:
+                problem = f"timeout after {timeout_s:.0f} s wall"
+                break
+        else:
+            bar.update(total_s)
+            if nodes["sim_node"].returncode != 0:
+                problem = f"sim_node exited with code {nodes['sim_node'].returncode}"
+    finally:
+        bar.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return problem
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the stack, analyse the bag, print the summary; 0 when the run completed and the bag is complete."""
+    from wmm_control.bag.analysis import analyze
+    from wmm_control.bag.summary import summary_table
+    from wmm_control.runner import build_experiment
+    from wmm_control.scenario import load_scenario
+
+    overrides = list(args.set)
+    if args.plant:
+        overrides.append(f"sim.plant={args.plant}")
+    if args.controller:
+        overrides.append(f"controller.controller={args.controller}")
+    if args.duration is not None:
+        overrides.append(f"sim.duration={float(args.duration)}")
+    scn = load_scenario(args.config, overrides)
+    if not scn.sim["duration"] > 0:
+        from wmm_control.errors import ConfigError
+
+        raise ConfigError("wmm demo: the run needs a duration > 0 s (--duration S)")
+    exp = build_experiment(scn)  # every check `wmm run` makes, before any process starts
+    duration, steps = float(scn.sim["duration"]), exp.steps
+    del exp
+    out = _out_dir(args, scn)
+    out.mkdir(parents=True, exist_ok=True)
+    bag = out / "bag"
+    params = _params_file(scn, out, bag)
+    env = child_environment()
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # this process observes the same domain
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
+    print(f"wmm demo: {scn.name}, plant {scn.sim['plant']}, controller {scn.controller['controller']}, "
+          f"{duration:g} s sim → {out}  (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
+          f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']})", flush=True)
+    nodes = {name: NodeProcess(name, [executable(name), "--ros-args", "--params-file", str(params)],
+                               out / "logs" / f"{name}.log", env) for name in START_ORDER}
+    timeout = args.timeout or 120.0 + 60.0 * duration
+    wall0 = time.perf_counter()
+    interrupted = False
+    try:
+        for name in START_ORDER:
+            nodes[name].start()
+        problem = _watch(nodes, duration, timeout, args.progress)
+        if not problem:
+            # The recorder finishes the bag by itself once the sim is gone (stop_on_sim_exit).
+            nodes["recorder_node"].wait(30.0)
+    except KeyboardInterrupt:
+        interrupted, problem = True, "interrupted (Ctrl-C)"
+    finally:
+        stop_all(nodes)
+    wall = time.perf_counter() - wall0
+    for name, n in nodes.items():
+        if n.signals and name == "recorder_node" and "SIGKILL" in n.signals:
+            print(f"wmm demo: the recorder had to be killed: {bag} may be incomplete", file=sys.stderr)
+    if problem:
+        print(f"wmm demo: {problem}", file=sys.stderr)
+        for name, n in nodes.items():
+            if n.returncode not in (0, None) or (not interrupted and name != "recorder_node" and not n.signals):
+                print(f"--- {n.log} (last lines)\n{n.tail()}", file=sys.stderr)
+        if (bag / "metadata.yaml").is_file():
+            print(f"wmm demo: the bag is valid: {bag} (wmm analyze {bag} --out DIR)")
+        return 130 if interrupted else 1
+    run, figures = analyze(bag, out, figures=not args.no_figures)
+    print(summary_table(run.metrics))
+    ok = _report(run, out, bag, figures, wall, duration, steps)
+    if args.check_headless:
+        ok &= _check_headless(scn, run.metrics)
+    return 0 if ok else 1
+
+
+def _report(run, out: Path, bag: Path, figures, wall: float, duration: float, steps: int) -> bool:
+    counts = run.counts
+    lock = {t: counts.get(t, 0) for t in ("/joint_states", "/wmm_controller/commands", "/wmm_controller/internals")}
+    ok = all(n == steps for n in lock.values())
+    size = sum(f.stat().st_size for f in bag.iterdir() if f.is_file())
+    print(f"\nlockstep: {steps} steps; " + ", ".join(f"{t} {n}" for t, n in lock.items())
+          + ("  (one command per state)" if ok else "  ← MISMATCH"))
+    for note in run.notes:
+        print(f"note: {note}")
+    print(f"wall time {wall:.1f} s (stack start to bag closed); bag {size / 1e6:.1f} MB "
+          f"= {size / 1e6 * 60.0 / duration:.0f} MB per simulated minute")
+    print(f"bag:     {bag}\nmetrics: {out / 'metrics.json'}")
+    if figures:
+        print(f"figures: {out / 'figures'}/ ({', '.join(p.name for p in figures)})")
+    return ok
+
+
+def _check_headless(scn, metrics: dict) -> bool:
+    """`wmm run` of the same scenario in this process; metrics compared to 1e-6 relative (not wall time)."""
+    import numpy as np
+
+    from wmm_control.runner import build_experiment, run
+
+    _, ref = run(build_experiment(scn), progress=False)
+    worst, bad = 0.0, []
+    for key, val in ref.items():
+        if key in ("wall_s", "realtime_factor"):
+            continue
+        got = metrics.get(key)
+        if isinstance(val, (str, bool)) or (isinstance(val, list) and val and isinstance(val[0], str)):
+            if got != val:
+                bad.append(key)
+            continue
+        a, b = np.asarray(val, dtype=float), np.asarray(got, dtype=float)
+        if a.shape != b.shape:
+            bad.append(key)
+            continue
+        rel = float(np.max(np.abs(a - b) / np.maximum(np.abs(a), 1e-12))) if a.size else 0.0
+        worst = max(worst, rel)
+        if rel > 1e-6:
+            bad.append(key)
+    missing = sorted(set(ref) - set(metrics))
+    print(f"headless check: max relative difference {worst:.2e} over {len(ref) - 2} metrics"
+          + (f"; differ: {', '.join(bad)}" if bad else "") + (f"; missing: {', '.join(missing)}" if missing else ""))
+    return not bad and not missing

@@ -1,0 +1,380 @@
+"""`wmm_sim`: the plant as a ROS 2 node, clock master of the stack.
+
+Publishes /clock, /joint_states and /odom (layouts in :mod:`wmm_control.nodes.messages`), applies
+/wmm_controller/commands (saturated), and offers ``~/pause`` (std_srvs/SetBool), ``~/step`` and ``~/reset``
+(std_srvs/Trigger). The plant is whatever ``plant`` names (:func:`wmm_sim.plants.make_plant`).
+
+Modes (parameter ``mode``):
+
+- ``lockstep``: once the controller is matched on the state and command topics (and every node in
+  ``wait_for_subscribers`` subscribes to every stream), publish /clock t_k, /joint_states, /odom; step the
+  plant when the command for that state arrives (commands are matched to states first in, first out;
+  after a reset the answer to a state published before it is discarded); repeat. No timer or sleep is
+  on this path: the run is deterministic and as fast as the loop allows.
+- ``realtime``: step on a wall-clock timer at 1/dt with the newest command, or zero effort when that
+  command is older than ``command_timeout`` (the watchdog, reported in /diagnostics).
+
+Either mode stops after ``duration`` sim seconds (0 = never): no state is published after the last step,
+and the process exits. Time stamps are sim time, t_k = k dt (integer nanoseconds).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from wmm_control.errors import ConfigError, PlantError
+from wmm_control.nodes import qos
+from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
+from wmm_control.nodes.messages import CommandDecoder, StateEncoder, actuator_order, set_stamp
+from wmm_control.nodes.ros_params import LiveParams
+from wmm_control.nodes.spin import run_main
+from wmm_control.params import SCHEMAS
+from wmm_sim.disturbance import Disturbance
+from wmm_sim.plants import make_plant
+
+__all__ = ["SimNode", "main"]
+
+NODE_NAME = "wmm_sim"
+HANDSHAKE_PERIOD_S = 0.01  # [s, wall] how often the lockstep start condition is checked
+DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
+
+
+class SimNode(Node):
+    """The sim node; ``finished`` completes after ``duration`` sim seconds (``exit_code`` 1 on a PlantError)."""
+
+    def __init__(self, *, context=None, parameter_overrides=None):
+        super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides)
+        self.params = LiveParams(self, SCHEMAS[NODE_NAME], validate=self._validate, on_accepted=self._apply)
+        P = self.params.values
+        self.mode = P["mode"]
+        self.plant = make_plant(P)
+        plant = self.plant
+        desc = plant.robot.desc
+        self.dt_ns = int(round(plant.dt * 1e9))
+        if abs(self.dt_ns * 1e-9 - plant.dt) > 1e-12:
+            raise ConfigError(f"dt = {plant.dt} s is not a whole number of nanoseconds")
+        self.steps = int(round(P["duration"] / plant.dt)) if P["duration"] > 0 else None
+        if self.mode == "lockstep" and P["publish_rate_hz"] > 0:
+            raise ConfigError(f"publish_rate_hz: lockstep publishes every step (one command per "
+                              f"state); expected 0, got {P['publish_rate_hz']}")
+        rate = P["publish_rate_hz"]
+        self._publish_every = max(1, int(round(1.0 / (plant.dt * rate)))) if rate > 0 else 1
+        self._tau_max0 = np.array(plant.tau_max, dtype=float)
+        self._tau_limit = np.minimum(P["limits.torque"], self._tau_max0)
+        self._encoder = StateEncoder(desc)
+        self._decoder = CommandDecoder(actuator_order(desc, P["actuators"]))
+        self._zero = np.zeros(desc.p)
+
+        self._clock_pub = self.create_publisher(ClockMsg, qos.CLOCK, qos.CLOCK_QOS)
+        self._js_pub = self.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
+        self._odom_pub = self.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+        self._cmd_sub = self.create_subscription(Float64MultiArray, qos.COMMANDS, self._on_command, qos.COMMAND_QOS,
+                                                 raw=True)
+        self.create_service(SetBool, "~/pause", self._on_pause)
+        self.create_service(Trigger, "~/step", self._on_step)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+
+        self.finished = Future()
+        self.exit_code = 0
+        self.k = 0  # index of the current state, t_k = k dt
+        self.started = False
+        self.paused = False
+        self._awaiting = False  # lockstep: state k published, its command not yet received
+        self._held: np.ndarray | None = None  # lockstep: the command for state k, held while paused
+        self._step_budget = 0  # lockstep: steps granted by ~/step while paused
+        self._discard = 0  # lockstep: commands still to come for states published before a reset
+        self._tau_applied: np.ndarray | None = None
+        self._cmd = np.zeros(desc.p)  # realtime: newest command and its arrival [s, monotonic]
+        self._cmd_wall: float | None = None
+        self.watchdog_active = False
+        self.rejected = Counters()
+        self.events = Counters()
+        self._stats = LoopStats("step")
+        self._waiting_for = "start"
+        self._wall0 = 0.0
+        self._diag_sim0, self._diag_wall0 = 0.0, time.monotonic()
+
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._steady = steady
+        self._handshake_timer = self.create_timer(HANDSHAKE_PERIOD_S, self._check_start, clock=steady)
+        self._step_timer = None
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady)
+        self.get_logger().info(f"{self.mode} sim, plant {plant.name}, dt {plant.dt} s, "
+                               f"duration {P['duration']} s: waiting for the controller")
+
+    # -- parameters ---------------------------------------------------------------------------------------
+    def _validate(self, cand: dict, changed: set[str]) -> None:
+        if "limits.torque" in changed and cand["limits.torque"] > float(np.max(self._tau_max0)) + 1e-12:
+            raise ConfigError(f"limits.torque: can only be lowered while running (the plant saturates at "
+                              f"{np.max(self._tau_max0):g} N m from start-up), got {cand['limits.torque']}")
+        if any(k.startswith("disturbance.") for k in changed) and not hasattr(self.plant, "disturbance"):
+            raise ConfigError(f"disturbance: the {self.plant.name} plant cannot change its disturbance live")
+
+    def _apply(self, values: dict, changed: set[str]) -> None:
+        self._tau_limit = np.minimum(values["limits.torque"], self._tau_max0)
+        if any(k.startswith("disturbance.") for k in changed):
+            self.plant.disturbance = Disturbance.from_params(values)
+
+    # -- start ----------------------------------------------------------------------------------------------
+    def _check_start(self) -> None:
+        missing = self._missing()
+        if missing:
+            if missing != self._waiting_for:
+                self.get_logger().info(f"waiting for {missing}")
+                self._waiting_for = missing
+            return
+        self._handshake_timer.cancel()
+        self.started = True
+        self._waiting_for = ""
+        self._wall0 = time.perf_counter()
+        self.get_logger().info(f"starting the {self.mode} run")
+        self._publish_state()
+        if self.mode == "realtime":
+            self._step_timer = self.create_timer(self.plant.dt, self._on_step_timer, clock=self._steady)
+
+    def _missing(self) -> str:
+        """What the start still waits for ('' = nothing)."""
+        own = {qos.CLOCK: self._clock_pub, qos.JOINT_STATES: self._js_pub, qos.ODOM: self._odom_pub}
+        for topic, pub in own.items():
+            if pub.get_subscription_count() < len(self.get_subscriptions_info_by_topic(topic)):
+                return f"DDS to match the subscribers of {topic}"
+        if self.mode == "lockstep":
+            pubs = self.get_publishers_info_by_topic(qos.COMMANDS)
+            if not pubs:
+                return f"a controller publishing {qos.COMMANDS}"
+            if self._cmd_sub.get_publisher_count() < len(pubs):
+                return f"DDS to match the publishers of {qos.COMMANDS}"
+            controllers = {i.node_name for i in pubs}
+            for topic in (qos.JOINT_STATES, qos.ODOM):
+                absent = controllers - {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}
+                if absent:
+                    return f"{', '.join(sorted(absent))} to subscribe to {topic}"
+        for name in self.params.values["wait_for_subscribers"]:
+            for topic in qos.STACK_STREAMS:
+                if name not in {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}:
+                    return f"{name} to subscribe to {topic}"
+        return ""
+
+    # -- stepping -------------------------------------------------------------------------------------------
+    def _publish_state(self) -> None:
+        plant = self.plant
+        t_ns = self.k * self.dt_ns
+        self._clock_pub.publish(self._encoder.clock(t_ns))
+        rates = getattr(plant, "wheel_rates", None)
+        if rates is None:
+            rates = plant.robot.dynamics.wheel_rates(plant.q, plant.v)
+        js, odom = self._encoder.encode(t_ns, plant.q, plant.v, plant.wheel_angles, rates, self._tau_applied)
+        self._awaiting = True
+        self._js_pub.publish(js)
+        self._odom_pub.publish(odom)
+
+    def _advance(self, tau: np.ndarray, publish: bool = True) -> None:
+        """One plant step under tau (clipped to the live limit), then the next state (unless finished)."""
+        self._stats.start()
+        try:
+            self._tau_applied = self.plant.step(np.clip(tau, -self._tau_limit, self._tau_limit))
+        except PlantError as err:
+            self.get_logger().error(f"{err}: stopping")
+            self.exit_code = 1
+            self._publish_plant_error(str(err))
+            self._finish()
+            return
+        finally:
+            self._stats.stop()
+        self.k += 1
+        if self.steps is not None and self.k >= self.steps:
+            self._finish()
+        elif publish:
+            self._publish_state()
+        else:
+            self._clock_pub.publish(self._encoder.clock(self.k * self.dt_ns))
+
+    def _finish(self) -> None:
+        self._awaiting = False
+        if self._step_timer is not None:
+            self._step_timer.cancel()
+        wall = time.perf_counter() - self._wall0
+        self.get_logger().info(f"finished: {self.k} steps ({self.k * self.plant.dt:.3f} s sim) in {wall:.2f} s "
+                               f"wall, {self.k / max(wall, 1e-9):.0f} steps/s")
+        self._publish_extra_metrics()
+        if not self.finished.done():
+            self.finished.set_result(self.exit_code == 0)
+
+    def _publish_plant_error(self, what: str) -> None:
+        """The reason the run stopped, as an ERROR status on /diagnostics (so that the bag says why)."""
+        from rclpy.duration import Duration
+
+        stamp = TimeMsg()
+        set_stamp(stamp, self.k * self.dt_ns)
+        self.events.add("plant_errors")
+        self._diag_pub.publish(diagnostic_array(stamp, NODE_NAME, DiagnosticStatus.ERROR, f"plant error: {what}",
+                                                [("sim_time_s", f"{self.k * self.plant.dt:.6f}"),
+                                                 ("steps", str(self.k))]))
+        self._diag_pub.wait_for_all_acked(Duration(seconds=2))
+
+    def _publish_extra_metrics(self) -> None:
+        """plant.extra_metrics() once, at the end of the run, for the bag: status "wmm_sim: extra_metrics" on
+        /diagnostics, values JSON-encoded (read by wmm_control.bag.reader; added by the bags engineer)."""
+        import json
+
+        from diagnostic_msgs.msg import KeyValue
+        from rclpy.duration import Duration
+
+        extra = self.plant.extra_metrics() if hasattr(self.plant, "extra_metrics") else {}
+        if not extra:
+            return
+        msg = DiagnosticArray()
+        set_stamp(msg.header.stamp, self.k * self.dt_ns)
+        msg.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name=f"{NODE_NAME}: extra_metrics",
+                                       message="end of run", hardware_id=NODE_NAME,
+                                       values=[KeyValue(key=k, value=json.dumps(v)) for k, v in extra.items()])]
+        self._diag_pub.publish(msg)
+        self._diag_pub.wait_for_all_acked(Duration(seconds=2))
+
+    def _on_command(self, msg: bytes) -> None:
+        reason = self._decoder.decode(msg)
+        if reason:
+            self._log_rejected(reason)
+        if self.mode == "realtime":
+            if not reason:
+                self._cmd[:] = self._decoder.tau
+                self._cmd_wall = time.monotonic()
+            return
+        if self._discard:
+            self._discard -= 1
+            self.events.add("command_before_reset_discarded")
+            return
+        if not self._awaiting or self.finished.done():
+            self.events.add("command_without_state")
+            return
+        self._awaiting = False
+        tau = self._zero if reason else self._decoder.tau
+        if self.paused and not self._step_budget:
+            self._held = tau.copy()
+            return
+        if self._step_budget:
+            self._step_budget -= 1
+        self._advance(tau)
+
+    def _realtime_command(self) -> np.ndarray:
+        """The newest command, or zero effort when it is older than command_timeout (watchdog)."""
+        fresh = self._cmd_wall is not None and \
+            time.monotonic() - self._cmd_wall <= self.params.values["command_timeout"]
+        if fresh == self.watchdog_active:  # state change
+            self.watchdog_active = not fresh
+            if self.watchdog_active:
+                self.events.add("watchdog_trips")
+                self.get_logger().warning("no fresh command: applying zero effort (watchdog)")
+            else:
+                self.get_logger().info("commands are back")
+        return self._cmd if fresh else self._zero
+
+    def _on_step_timer(self) -> None:
+        if self.paused or self.finished.done():
+            return
+        self._advance(self._realtime_command(), publish=self.k % self._publish_every == self._publish_every - 1)
+
+    # -- services -------------------------------------------------------------------------------------------
+    def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        self.paused = bool(request.data)
+        response.success = True
+        if self.paused:
+            response.message = f"paused at t = {self.k * self.plant.dt:.6f} s"
+        else:
+            response.message = "running"
+            self._stats.restart()
+            self._step_budget = 0
+            if self._held is not None:
+                tau, self._held = self._held, None
+                self._advance(tau)
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_step(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.paused:
+            response.success, response.message = False, "not paused: ~/step advances one control period while paused"
+        elif self.finished.done():
+            response.success, response.message = False, "the run has finished"
+        elif self.mode == "realtime":
+            self._advance(self._realtime_command())
+            response.success, response.message = True, f"stepped to t = {self.k * self.plant.dt:.6f} s"
+        elif self._held is not None:
+            tau, self._held = self._held, None
+            self._advance(tau)
+            response.success, response.message = True, f"stepped to t = {self.k * self.plant.dt:.6f} s"
+        else:
+            self._step_budget += 1
+            response.success = True
+            response.message = f"will step when the command for t = {self.k * self.plant.dt:.6f} s arrives"
+        return response
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.finished.done():
+            response.success, response.message = False, "the run has finished"
+            return response
+        self.plant.reset()
+        if self._awaiting and self.mode == "lockstep":
+            self._discard += 1  # the controller still answers the state published before the reset
+        self._awaiting = False
+        self._held = None
+        self._step_budget = 0
+        self._tau_applied = None
+        self.k = 0
+        self._stats.restart()
+        self.events.add("resets")
+        if self.started:
+            self._publish_state()
+        response.success, response.message = True, "reset to q0, t = 0"
+        self.get_logger().info(response.message)
+        return response
+
+    # -- diagnostics ----------------------------------------------------------------------------------------
+    def _log_rejected(self, reason: str) -> None:
+        n = self.rejected.add(reason)
+        if n & (n - 1) == 0:  # 1st, 2nd, 4th, 8th, ... occurrence: rate-limited by doubling
+            self.get_logger().warning(f"rejected command ({reason}, {n} so far): applying zero effort")
+
+    def publish_diagnostics(self) -> None:
+        """One /diagnostics report (the timer calls it about once a second)."""
+        now = time.monotonic()
+        t = self.k * self.plant.dt
+        rtf = (t - self._diag_sim0) / max(now - self._diag_wall0, 1e-9)
+        self._diag_sim0, self._diag_wall0 = t, now
+        values = [("mode", self.mode), ("plant", self.plant.name), ("sim_time_s", f"{t:.6f}"),
+                  ("steps", str(self.k)), ("realtime_factor", f"{rtf:.3f}"), ("paused", str(self.paused)),
+                  ("waiting_for", self._waiting_for), ("watchdog_active", str(self.watchdog_active)),
+                  *self._stats.report(), *self.rejected.items_as("rejected"), *self.events.items_as("events")]
+        level, message = DiagnosticStatus.OK, "running"
+        if self._waiting_for:
+            level, message = DiagnosticStatus.WARN, f"waiting for {self._waiting_for}"
+        elif self.finished.done():
+            message = "finished"
+        elif self.watchdog_active:
+            level, message = DiagnosticStatus.WARN, "watchdog: no fresh command, zero effort"
+        elif self.paused:
+            message = "paused"
+        stamp = TimeMsg()
+        set_stamp(stamp, self.k * self.dt_ns)
+        self._diag_pub.publish(diagnostic_array(stamp, NODE_NAME, level, message, values))
+
+
+def main(args: list[str] | None = None) -> int:
+    """`ros2 run wmm_control sim_node [--ros-args --params-file FILE ...]`."""
+    return run_main(NODE_NAME, lambda: SimNode(), args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -155,24 +155,22 @@ def test_refuses_to_overwrite_and_unwritable_path(tmp_path, procs):
 
 
 def test_stalled_recorder_loses_nothing(tmp_path, procs):
-    """A recorder frozen for 0.5 s (SIGSTOP, as a busy machine does) while the lockstep loop runs on, which does
-    not wait for it: with the publishers' depth of the contract (1000 samples, more than the loop makes in
-    0.5 s; with the former 10, stalls lost up to half the steps) every step is in the bag, none reported lost."""
+    """A recorder frozen (SIGSTOP, as a busy machine does) while the lockstep loop runs on, which does not wait
+    for it: a run of 900 steps fits in the publishers' depth of the contract (1000 samples; with the former 10,
+    stalls lost up to half the steps), so however long the stall, every step is in the bag, none reported lost."""
     bag = tmp_path / "bag"
     rec = recorder(procs, bag)
     start(procs, FAKE + ["controller"])
-    start(procs, FAKE + ["sim", "--lockstep", "--steps", "0", "--wait-for", "wmm_recorder"])
+    sim = start(procs, FAKE + ["sim", "--lockstep", "--steps", "900", "--wait-for", "wmm_recorder"])
     assert wait_for_line(rec, "subscribed to /clock", 30.0)  # the run starts now
-    time.sleep(1.0)
     rec.send_signal(signal.SIGSTOP)
-    time.sleep(0.5)
+    time.sleep(1.0)  # longer than the whole run takes at full speed
     rec.send_signal(signal.SIGCONT)
-    time.sleep(1.0)
-    rec.send_signal(signal.SIGINT)
-    assert rec.wait(20) == 0
+    sim.wait(60)
+    assert rec.wait(30) == 0  # the recorder ends by itself when the sim is gone
     msgs, _ = read(bag)
     ks = sorted(stamp(m) // DT_NS for _, m in msgs["/joint_states"])
-    assert len(ks) > 50 and ks == list(range(len(ks)))
+    assert ks == list(range(900))
     assert json.loads(read_metadata(bag)["custom_data"]["wmm.lost"]) == {}
 
 

@@ -77,7 +77,8 @@ def test_watchdog_zeroes_effort_when_commands_stop():
         sending[0] = True
         spin_for(executor, 0.3)
         assert not sim.watchdog_active and efforts[-1] == COMMAND
-        assert sim.events["watchdog_trips"] >= 2  # at start (no command yet) and when they stopped
+        # the stop above tripped it (a trip at start, before the first command, depends on start-up order)
+        assert sim.events["watchdog_trips"] >= 1
     finally:
         if executor is not None:
             executor.shutdown()

@@ -41,7 +41,7 @@ def _reliable(depth: int, transient_local: bool = False) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE)
 
 
-RECORDED_DEPTH = 1000  # see the module docstring (the recorder's slack, changed from 10 by the bags engineer)
+RECORDED_DEPTH = 1000  # see the module docstring: the recorder's slack
 STATE_QOS = _reliable(RECORDED_DEPTH)
 COMMAND_QOS = _reliable(RECORDED_DEPTH)
 INTERNALS_QOS = _reliable(RECORDED_DEPTH)

@@ -11,9 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from wmm_control.errors import ConfigError
 
-__all__ = ["ParamSpec", "SCHEMAS", "NODE_NAMES", "coerce", "defaults"]
+__all__ = ["ParamSpec", "SCHEMAS", "NODE_NAMES", "coerce", "defaults", "vector"]
 
 FLOAT, INT, BOOL, STR, FLOATS, STRS = "double", "integer", "bool", "string", "double_array", "string_array"
 
@@ -205,3 +207,11 @@ def coerce(spec: ParamSpec, value: Any, where: str, strict: bool = False) -> Any
             return list(value)
         return [num(x, False) for x in value]
     raise AssertionError(t)
+
+
+def vector(params: dict[str, Any], key: str, n: int, what: str = "output") -> np.ndarray:
+    """params[key] as a float vector of length n (one per ``what``), or a ConfigError saying so."""
+    x = np.asarray(params[key], dtype=float)
+    if x.shape != (n,):
+        raise ConfigError(f"{key}: expected {n} values (one per {what}), got {x.size}")
+    return x

@@ -2,8 +2,8 @@
 
 ROS-free (no rclpy): the recorder and the replay convert these with :mod:`wmm_control.bag.ros`.
 The table is the ROS interface contract (README / DESIGN.md "Data flow and timing"):
-all streams RELIABLE, KEEP_LAST 10, VOLATILE, except /reference (TRANSIENT_LOCAL depth 1, so that a late
-controller gets the current preview window).
+the recorded streams RELIABLE, KEEP_LAST 1000 (``RECORDED_DEPTH``), VOLATILE; /diagnostics depth 10;
+/reference TRANSIENT_LOCAL depth 1, so that a late controller gets the current preview window.
 """
 
 from __future__ import annotations
@@ -13,16 +13,12 @@ from dataclasses import dataclass
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
+from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_STATES, ODOM, RECORDED_DEPTH,
+                                REFERENCE)
+
 __all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "CLOCK", "JOINT_STATES", "ODOM",
            "REFERENCE", "COMMANDS", "INTERNALS", "DIAGNOSTICS", "contract_qos", "clock_ns", "header_stamp_ns"]
 
-CLOCK = "/clock"
-JOINT_STATES = "/joint_states"
-ODOM = "/odom"
-REFERENCE = "/reference"
-COMMANDS = "/wmm_controller/commands"
-INTERNALS = "/wmm_controller/internals"
-DIAGNOSTICS = "/diagnostics"
 
 _DEFAULT_TIME = QosTime(0, 0)  # rmw's "unspecified": the DDS default (infinite deadline, lifespan, lease)
 
@@ -50,12 +46,12 @@ def contract_qos(*, depth: int = 10, transient_local: bool = False) -> Qos:
 
 
 STACK_TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
-    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock"),
-    TopicSpec(JOINT_STATES, "sensor_msgs/msg/JointState"),
-    TopicSpec(ODOM, "nav_msgs/msg/Odometry"),
+    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", depth=RECORDED_DEPTH),
+    TopicSpec(JOINT_STATES, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
+    TopicSpec(ODOM, "nav_msgs/msg/Odometry", depth=RECORDED_DEPTH),
     TopicSpec(REFERENCE, "trajectory_msgs/msg/JointTrajectory", depth=1, transient_local=True),
-    TopicSpec(COMMANDS, "std_msgs/msg/Float64MultiArray"),
-    TopicSpec(INTERNALS, "sensor_msgs/msg/JointState"),
+    TopicSpec(COMMANDS, "std_msgs/msg/Float64MultiArray", depth=RECORDED_DEPTH),
+    TopicSpec(INTERNALS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
     TopicSpec(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"),
 )}
 

@@ -35,6 +35,7 @@ from wmm_control.control.mlnn import MLNN
 from wmm_control.control.ppf import CLAMP, PPF
 from wmm_control.errors import ConfigError
 from wmm_control.model.robot import RobotModel
+from wmm_control.params import vector
 
 __all__ = ["NeuralPPFController", "AdaptiveState", "Diagnostics", "NU"]
 
@@ -91,11 +92,7 @@ class NeuralPPFController:
         names = self.robot.outputs.output_names
 
         def vec(key: str, n: int = p) -> np.ndarray:
-            x = np.asarray(params[key], dtype=float)
-            if x.shape != (n,):
-                raise ConfigError(f"{key}: expected {n} values (one per {'output' if n == p else 'entry'}), "
-                                  f"got {x.size}")
-            return x
+            return vector(params, key, n, "output" if n == p else "entry")
 
         gains = PIDGains.build(vec("gains.kp"), vec("gains.ki"), vec("gains.kd"), params["gains.beta1"],
                                params["gains.beta2"], names)

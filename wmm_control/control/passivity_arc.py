@@ -20,6 +20,7 @@ from wmm_control.control.neural_ppf import AdaptiveState, Diagnostics
 from wmm_control.control.ppf import PPF
 from wmm_control.errors import ConfigError
 from wmm_control.model.robot import RobotModel
+from wmm_control.params import vector
 
 __all__ = ["PassivityARCController"]
 
@@ -39,20 +40,10 @@ class PassivityARCController:
         """Validate and apply the baseline.* parameters (and rate, limits, PPF for the metrics)."""
         p = self.p
 
-        def vec(key: str, n: int = p) -> np.ndarray:
-            x = np.asarray(params[key], dtype=float)
-            if x.shape != (n,):
-                raise ConfigError(f"{key}: expected {n} values, got {x.size}")
-            if not np.all(x >= 0):
-                raise ConfigError(f"{key}: expected non-negative values, got {x.tolist()}")
-            return x
-
-        self.Lam0, self.Lam1, self.K = vec("baseline.lambda0"), vec("baseline.lambda1"), vec("baseline.k")
-        self.Gamma_theta = vec("baseline.gamma_theta")
-        if self.Gamma_theta.size != 4:
-            raise ConfigError("baseline.gamma_theta: expected 4 values (Y has 4 entries)")
-        self.ppf = PPF(params["ppf.a"], params["ppf.b"], params["ppf.p"], params["ppf.mu0"], params["ppf.mu_inf"],
-                       params["ppf.lambda"])
+        self.Lam0, self.Lam1, self.K = (vector(params, k, p) for k in ("baseline.lambda0", "baseline.lambda1",
+                                                                       "baseline.k"))
+        self.Gamma_theta = vector(params, "baseline.gamma_theta", 4, "entry of Y")  # Y has 4 entries
+        self.ppf = PPF(*(vector(params, f"ppf.{k}", p) for k in ("a", "b", "p", "mu0", "mu_inf", "lambda")))
         if params["rate_hz"] <= 0:
             raise ConfigError(f"rate_hz: expected > 0, got {params['rate_hz']}")
         self.params = dict(params)

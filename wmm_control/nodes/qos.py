@@ -19,17 +19,13 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_STATES, ODOM, RECORDED_DEPTH,
+                                REFERENCE)
+
 __all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "INTERNALS", "DIAGNOSTICS",
            "STATE_QOS", "COMMAND_QOS", "INTERNALS_QOS", "REFERENCE_QOS", "CLOCK_QOS", "DIAGNOSTICS_QOS",
            "SIM_STREAMS", "STACK_STREAMS"]
 
-CLOCK = "/clock"
-JOINT_STATES = "/joint_states"
-ODOM = "/odom"
-REFERENCE = "/reference"
-COMMANDS = "/wmm_controller/commands"
-INTERNALS = "/wmm_controller/internals"
-DIAGNOSTICS = "/diagnostics"
 
 #: The streams the sim publishes, and every stream of the closed loop (what a recorder must see).
 SIM_STREAMS = (CLOCK, JOINT_STATES, ODOM)
@@ -41,7 +37,6 @@ def _reliable(depth: int, transient_local: bool = False) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE)
 
 
-RECORDED_DEPTH = 1000  # see the module docstring: the recorder's slack
 STATE_QOS = _reliable(RECORDED_DEPTH)
 COMMAND_QOS = _reliable(RECORDED_DEPTH)
 INTERNALS_QOS = _reliable(RECORDED_DEPTH)

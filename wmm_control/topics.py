@@ -1,0 +1,17 @@
+"""Topic names of the stack and the publishers' history depth (ROS-free: used by the nodes and by the bag tools).
+
+``RECORDED_DEPTH``: the lockstep loop waits for the controller but not for the recorder, and a reliable writer
+keeps only ``depth`` unacknowledged samples, so the recorded streams are published KEEP_LAST 1000
+(docs/ros_interface.md: with 10, a recorder descheduled for 0.5 s lost ~160 samples per topic).
+"""
+
+__all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "INTERNALS", "DIAGNOSTICS", "RECORDED_DEPTH"]
+
+CLOCK = "/clock"
+JOINT_STATES = "/joint_states"
+ODOM = "/odom"
+REFERENCE = "/reference"
+COMMANDS = "/wmm_controller/commands"
+INTERNALS = "/wmm_controller/internals"
+DIAGNOSTICS = "/diagnostics"
+RECORDED_DEPTH = 1000

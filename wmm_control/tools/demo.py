@@ -21,6 +21,7 @@ from pathlib import Path
 import yaml
 
 from wmm_control.scenario import nest
+from wmm_control.tools import scenario_overrides
 from wmm_control.tools.stack import START_ORDER, NodeProcess, child_environment, executable, stop_all
 
 __all__ = ["add_arguments", "main", "DEFAULT_CONFIG"]
@@ -157,11 +158,7 @@ def main(args: argparse.Namespace) -> int:
     from wmm_control.runner import build_experiment
     from wmm_control.scenario import load_scenario
 
-    overrides = list(args.set)
-    if args.plant:
-        overrides.append(f"sim.plant={args.plant}")
-    if args.controller:
-        overrides.append(f"controller.controller={args.controller}")
+    overrides = scenario_overrides(args)
     if args.duration is not None:
         overrides.append(f"sim.duration={float(args.duration)}")
     scn = load_scenario(args.config, overrides)

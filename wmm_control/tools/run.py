@@ -8,6 +8,7 @@ from pathlib import Path
 
 from wmm_control.runner import build_experiment, run, save
 from wmm_control.scenario import load_scenario
+from wmm_control.tools import scenario_overrides
 
 __all__ = ["add_arguments", "main"]
 
@@ -27,11 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Run and write the results; prints the metrics summary."""
-    overrides = list(args.set)
-    if args.plant:
-        overrides.append(f"sim.plant={args.plant}")
-    if args.controller:
-        overrides.append(f"controller.controller={args.controller}")
+    overrides = scenario_overrides(args)
     scn = load_scenario(args.config, overrides)
     exp = build_experiment(scn, duration=args.duration)
     ts, metrics = run(exp, progress=args.progress)

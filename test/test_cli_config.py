@@ -87,3 +87,10 @@ def test_loader_refuses_an_integer_where_ros_wants_a_double(tmp_path):
     p = write(tmp_path, "wmm_controller:\n  ros__parameters:\n    gains:\n      kp: [50, 50, 50, 50]\n")
     with pytest.raises(ConfigError, match=r"write 50\.0"):
         load_scenario(p)
+
+
+def test_a_singular_start_is_refused(tmp_path):
+    """(2,1) with the steering at the angle where P_R cannot move sideways: J(q0) singular → one line, exit 2."""
+    r = wmm("run", "--config", "config/type_2_1.yaml", "--set", "sim.q0=[2.0, 0.0, 0.0, -0.46444838, -0.785, -0.785]",
+            "--duration", "0.01", "--out", str(tmp_path))
+    assert r.returncode == 2 and "singular" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -57,6 +57,7 @@ def build_experiment(scn: Scenario, duration: float | None = None) -> Experiment
     traj = make_trajectory(ref, n_extra, desc.n)
     if traj.p != nominal.p:
         raise ConfigError(f"wmm_reference: the trajectory has {traj.p} outputs, the controller {nominal.p}")
+    nominal.outputs.check_regular(plant.q)  # J(q0) invertible, or (26) has no τ_a: SingularityError
     # (17) at t = 0: the initial error must lie inside the envelope, or the transformation (20) is undefined.
     e0 = nominal.outputs.h(plant.q) - traj.sample(0.0)[0]
     ppf = controller.ppf

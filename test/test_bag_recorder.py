@@ -132,9 +132,11 @@ def test_bag_is_valid_after_signal(tmp_path, procs, sig):
     assert counts["/joint_states"] > 10, counts
     for topic, n in counts.items():
         assert len(msgs.get(topic, [])) == n, topic
-    ks = [stamp(m) // DT_NS for _, m in msgs["/joint_states"]]
-    assert ks == list(range(len(ks)))  # from the first step on, nothing missing
-    assert abs(counts["/wmm_controller/internals"] - counts["/joint_states"]) <= 2
+    # from the first step on, nothing missing on any stamped stream (each stops wherever the signal found it:
+    # on a loaded machine the streams still in flight differ by tens of messages)
+    for topic in ("/joint_states", "/wmm_controller/internals"):
+        ks = [stamp(m) // DT_NS for _, m in msgs[topic]]
+        assert len(ks) > 10 and ks == list(range(len(ks))), topic
 
 
 def test_refuses_to_overwrite_and_unwritable_path(tmp_path, procs):

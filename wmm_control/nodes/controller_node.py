@@ -41,6 +41,7 @@ from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
 from wmm_control.nodes.messages import (CommandEncoder, InternalsEncoder, StateDecoder, actuator_order,
                                         read_reference)
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
+from wmm_control.nodes.slow_clock import follow_clock_slowly
 from wmm_control.nodes.spin import run_main
 from wmm_control.params import SCHEMAS
 
@@ -48,6 +49,7 @@ __all__ = ["ControllerNode", "main"]
 
 NODE_NAME = "wmm_controller"
 DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
+CLOCK_POLL_PERIOD_S = 0.01  # [s, wall] lockstep: how often sim time is read from /clock (nodes.slow_clock)
 _PPF_KEYS = ("ppf.a", "ppf.b", "ppf.p", "ppf.mu0", "ppf.mu_inf", "ppf.lambda")
 
 
@@ -98,6 +100,8 @@ class ControllerNode(Node):
         self.create_subscription(JointTrajectory, qos.REFERENCE, self._on_reference, qos.REFERENCE_QOS)
         if self.mode == "realtime":
             self.create_timer(1.0 / P["rate_hz"], self._on_timer)  # node clock: sim time
+        else:  # lockstep ticks on the state stamps: sim time only stamps /diagnostics, no /clock callback per step
+            self._slow_clock = follow_clock_slowly(self, period_s=CLOCK_POLL_PERIOD_S)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"{self.ctrl.name} at {P['rate_hz']:g} Hz ({self.mode}), outputs {self.outputs}, "
                                f"actuators {self.actuators}")

@@ -10,6 +10,9 @@ window is published (RELIABLE, TRANSIENT_LOCAL: a late controller gets it at onc
   at least preview_s / 2 of future samples and never waits on this node,
 - when sim time jumps backwards (the sim was reset), and
 - at once after an accepted parameter change (the new trajectory from now on).
+
+Sim time is read from /clock every 10 ms of wall time (:mod:`wmm_control.nodes.slow_clock`), not on every
+/clock message: the window needs it only to a fraction of preview_s.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.nodes.messages import NS, reference_message
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
+from wmm_control.nodes.slow_clock import follow_clock_slowly
 from wmm_control.nodes.spin import run_main
 from wmm_control.params import SCHEMAS
 from wmm_control.reference import make_trajectory
@@ -38,6 +42,7 @@ __all__ = ["ReferenceNode", "main"]
 
 NODE_NAME = "wmm_reference"
 DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
+CLOCK_POLL_PERIOD_S = 0.01  # [s, wall] how often sim time is read from /clock (wmm_control.nodes.slow_clock)
 
 
 class ReferenceNode(Node):
@@ -59,6 +64,8 @@ class ReferenceNode(Node):
         self.window_end_ns = 0
         self.windows = 0
         self._timer = None
+        # sim time at 100 Hz of wall time, not a callback per /clock message (1 kHz): enough to roll windows
+        self._slow_clock = follow_clock_slowly(self, period_s=CLOCK_POLL_PERIOD_S)
         self._restart_timer(P)
         # A backward jump of sim time (the sim's reset) republishes at once.
         self._jump = self.get_clock().create_jump_callback(

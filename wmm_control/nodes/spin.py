@@ -21,7 +21,7 @@ from rclpy.task import Future
 
 from wmm_control.errors import WmmError
 
-__all__ = ["make_executor", "run_main", "SPIN_SLICE_S"]
+__all__ = ["make_executor", "run_main", "set_realtime_priority", "SPIN_SLICE_S"]
 
 SPIN_SLICE_S = 0.5  # [s] spin in slices, checking for shutdown in between
 
@@ -36,6 +36,18 @@ def make_executor(context: Context | None = None):
         else:
             return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
+
+
+def set_realtime_priority(priority: int, logger=None) -> bool:
+    """SCHED_FIFO at ``priority`` for the calling thread (Linux); False (and an info line) where the OS does
+    not permit it. For the realtime mode's loops only: they sleep most of each period."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as err:
+        if logger is not None:
+            logger.info(f"realtime thread priority not available ({err}): normal scheduling")
+        return False
+    return True
 
 
 def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> int:

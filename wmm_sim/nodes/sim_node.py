@@ -11,8 +11,13 @@ Modes (parameter ``mode``):
   plant when the command for that state arrives (commands are matched to states first in, first out;
   after a reset the answer to a state published before it is discarded); repeat. No timer or sleep is
   on this path: the run is deterministic and as fast as the loop allows.
-- ``realtime``: step on a wall-clock timer at 1/dt with the newest command, or zero effort when that
-  command is older than ``command_timeout`` (the watchdog, reported in /diagnostics).
+- ``realtime``: step at 1/dt of wall time with the newest command, or zero effort when that command is
+  older than ``command_timeout`` (the watchdog, reported in /diagnostics). The steps run on a thread of
+  their own with absolute-deadline sleeps (an rclpy timer on the executor reached only ~830 Hz at 1 kHz
+  on a loaded 2-core machine); the executor keeps serving the command subscription, services and
+  parameters, and one lock guards the state the two threads share. A step more than
+  ``REALTIME_MAX_LAG_PERIODS`` late drops the missed periods (counted as ``events/overruns``) instead of
+  stepping back to back.
 
 Either mode stops after ``duration`` sim seconds (0 = never): no state is published after the last step,
 and the process exits. Time stamps are sim time, t_k = k dt (integer nanoseconds).
@@ -20,6 +25,8 @@ and the process exits. Time stamps are sim time, t_k = k dt (integer nanoseconds
 
 from __future__ import annotations
 
+import sys
+import threading
 import time
 
 import numpy as np
@@ -39,7 +46,7 @@ from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
 from wmm_control.nodes.messages import CommandDecoder, StateEncoder, actuator_order, set_stamp
 from wmm_control.nodes.ros_params import LiveParams
-from wmm_control.nodes.spin import run_main
+from wmm_control.nodes.spin import run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.plants import make_plant
@@ -49,6 +56,9 @@ __all__ = ["SimNode", "main"]
 NODE_NAME = "wmm_sim"
 HANDSHAKE_PERIOD_S = 0.01  # [s, wall] how often the lockstep start condition is checked
 DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
+REALTIME_MAX_LAG_PERIODS = 5  # realtime: a step later than this many periods resynchronises the deadline
+REALTIME_PRIORITY = 20  # realtime: SCHED_FIFO priority of the stepping thread, where the OS permits it
+REALTIME_SWITCH_INTERVAL_S = 2e-4  # realtime: the GIL hand-over interval (CPython's default 5 ms > dt)
 
 
 class SimNode(Node):
@@ -56,7 +66,9 @@ class SimNode(Node):
 
     def __init__(self, *, context=None, parameter_overrides=None):
         super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides)
-        self.params = LiveParams(self, SCHEMAS[NODE_NAME], validate=self._validate, on_accepted=self._apply)
+        self._lock = threading.RLock()  # realtime: stepping thread vs executor callbacks
+        self.params = LiveParams(self, SCHEMAS[NODE_NAME], validate=self._validate,
+                                 on_accepted=self._locked(self._apply))
         P = self.params.values
         self.mode = P["mode"]
         self.plant = make_plant(P)
@@ -83,9 +95,9 @@ class SimNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
         self._cmd_sub = self.create_subscription(Float64MultiArray, qos.COMMANDS, self._on_command, qos.COMMAND_QOS,
                                                  raw=True)
-        self.create_service(SetBool, "~/pause", self._on_pause)
-        self.create_service(Trigger, "~/step", self._on_step)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(SetBool, "~/pause", self._locked(self._on_pause))
+        self.create_service(Trigger, "~/step", self._locked(self._on_step))
+        self.create_service(Trigger, "~/reset", self._locked(self._on_reset))
 
         self.finished = Future()
         self.exit_code = 0
@@ -110,10 +122,19 @@ class SimNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._steady = steady
         self._handshake_timer = self.create_timer(HANDSHAKE_PERIOD_S, self._check_start, clock=steady)
-        self._step_timer = None
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady)
+        self._step_timer = None  # (kept for subclasses; the realtime steps run on _step_thread)
+        self._step_thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._locked(self.publish_diagnostics), clock=steady)
         self.get_logger().info(f"{self.mode} sim, plant {plant.name}, dt {plant.dt} s, "
                                f"duration {P['duration']} s: waiting for the controller")
+
+    def _locked(self, callback):
+        """``callback`` run under the lock shared with the realtime stepping thread."""
+        def run(*args):
+            with self._lock:
+                return callback(*args)
+        return run
 
     # -- parameters ---------------------------------------------------------------------------------------
     def _validate(self, cand: dict, changed: set[str]) -> None:
@@ -143,7 +164,9 @@ class SimNode(Node):
         self.get_logger().info(f"starting the {self.mode} run")
         self._publish_state()
         if self.mode == "realtime":
-            self._step_timer = self.create_timer(self.plant.dt, self._on_step_timer, clock=self._steady)
+            sys.setswitchinterval(min(sys.getswitchinterval(), REALTIME_SWITCH_INTERVAL_S))
+            self._step_thread = threading.Thread(target=self._step_loop, name="wmm_sim_steps", daemon=True)
+            self._step_thread.start()
 
     def _missing(self) -> str:
         """What the start still waits for ('' = nothing)."""
@@ -250,8 +273,9 @@ class SimNode(Node):
             self._log_rejected(reason)
         if self.mode == "realtime":
             if not reason:
-                self._cmd[:] = self._decoder.tau
-                self._cmd_wall = time.monotonic()
+                with self._lock:
+                    self._cmd[:] = self._decoder.tau
+                    self._cmd_wall = time.monotonic()
             return
         if self._discard:
             self._discard -= 1
@@ -283,9 +307,41 @@ class SimNode(Node):
         return self._cmd if fresh else self._zero
 
     def _on_step_timer(self) -> None:
-        if self.paused or self.finished.done():
-            return
-        self._advance(self._realtime_command(), publish=self.k % self._publish_every == self._publish_every - 1)
+        """Realtime: one step with the newest command (called by the stepping thread every dt)."""
+        with self._lock:
+            if self.paused or self.finished.done():
+                return
+            self._advance(self._realtime_command(),
+                          publish=self.k % self._publish_every == self._publish_every - 1)
+
+    def _step_loop(self) -> None:
+        """Realtime: call _on_step_timer at absolute deadlines t_0 + i dt of the monotonic clock."""
+        period = self.dt_ns
+        deadline = time.monotonic_ns() + period
+        max_lag = REALTIME_MAX_LAG_PERIODS * period
+        set_realtime_priority(REALTIME_PRIORITY, self.get_logger())
+        try:
+            while not self._stop.is_set() and not self.finished.done() and self.context.ok():
+                wait = deadline - time.monotonic_ns()
+                if wait > 0:
+                    time.sleep(wait * 1e-9)
+                elif -wait > max_lag:
+                    with self._lock:
+                        self.events.add("overruns")
+                    deadline = time.monotonic_ns()
+                self._on_step_timer()
+                deadline += period
+        except Exception as err:  # noqa: BLE001 - shutdown races (context gone while publishing)
+            if self.context.ok() and not self._stop.is_set():
+                self.get_logger().error(f"realtime stepping stopped: {err}")
+
+    def destroy_node(self) -> None:
+        """Stop the realtime stepping thread (if any), then destroy the node."""
+        self._stop.set()
+        thread = self._step_thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=2.0)
+        super().destroy_node()
 
     # -- services -------------------------------------------------------------------------------------------
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:

@@ -23,6 +23,10 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- From PyPI (pinned in requirements.txt; no rosdep keys on every platform): pin (Pinocchio), mujoco,
+       rosbags, numba, tqdm. In a colcon workspace install them with `pip install -r requirements.txt`. -->
 
   <test_depend>python3-pytest</test_depend>
 

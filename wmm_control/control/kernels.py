@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 __all__ = ["ppf_evaluate", "mlnn_forward", "mlnn_rates", "project_", "clip_norm_", "law52", "build_x_w",

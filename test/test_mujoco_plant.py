@@ -9,9 +9,11 @@ import mujoco
 import numpy as np
 import pytest
 
+from helpers import mass_matrices
+
 from wmm_control.errors import ConfigError, PlantError
 from wmm_control.params import defaults
-from wmm_sim.mujoco_model import PAYLOAD_BODY, pinocchio_maps, qpos_from_pinocchio, velocity_map
+from wmm_sim.mujoco_model import PAYLOAD_BODY, pinocchio_maps, velocity_map
 from wmm_sim.plant import MujocoPlant
 
 Q0 = [2.0, 0.0, 0.0, -math.pi / 4, -math.pi / 4]
@@ -43,7 +45,6 @@ def test_mass_matrix_matches_pinocchio(plant):
     """Pinocchio's CRBA (the controller's model) equals MuJoCo's mj_fullM on the same file at random
     configurations, once MuJoCo's free-joint velocity (world linear, body angular) is mapped to Pinocchio's
     (body linear, body angular): M_pin = (TP)ᵀ M_mj (TP). Without T the two disagree (the map is needed)."""
-    import pinocchio as pin
 
     rd = plant.robot.dynamics
     model = mujoco.MjModel.from_xml_path(str(plant.robot.desc.path))
@@ -52,16 +53,7 @@ def test_mass_matrix_matches_pinocchio(plant):
     rng = np.random.default_rng(7)
     worst, naive = 0.0, 0.0
     for _ in range(20):
-        qf = pin.neutral(rd.model)
-        qf[0:3] = rng.uniform(-3, 3, 3)
-        quat = rng.normal(size=4)
-        qf[3:7] = quat / np.linalg.norm(quat)  # any orientation, not only yaw
-        qf[7:] = rng.uniform(-3, 3, rd.model.nq - 7)
-        M_pin = rd.mass_matrix_full(qf)
-        data.qpos[:] = qpos_from_pinocchio(qf, iq, model.nq)
-        mujoco.mj_forward(model, data)
-        M_mj = np.zeros((model.nv, model.nv))
-        mujoco.mj_fullM(model, data, M_mj)
+        M_pin, M_mj = mass_matrices(rd, model, data, rng, iq)
         TP = velocity_map(data.xmat[1].reshape(3, 3), iv, model.nv)
         worst = max(worst, np.max(np.abs(TP.T @ M_mj @ TP - M_pin)) / np.max(np.abs(M_pin)))
         P = velocity_map(np.eye(3), iv, model.nv)

@@ -13,12 +13,14 @@ import mujoco
 import numpy as np
 import pytest
 
+from helpers import mass_matrices
+
 from wmm_control.errors import ConfigError
 from wmm_control.model import load_description
 from wmm_control.runner import build_experiment, run
 from wmm_control.scenario import load_scenario
 from wmm_sim.disturbance import Disturbance
-from wmm_sim.mujoco_model import TwistProjection, pinocchio_maps, qpos_from_pinocchio, velocity_map
+from wmm_sim.mujoco_model import TwistProjection, pinocchio_maps, velocity_map
 from wmm_sim.plant import MujocoPlant
 from wmm_sim.plants import make_plant
 
@@ -62,7 +64,6 @@ def test_mass_matrix_matches_pinocchio(plant):
     contact model at 20 random configurations (any orientation, steering, wheel and arm angles), after the
     free-joint velocity map M_pin = (TP)ᵀ M_mj (TP): the contact geoms, pairs and casters added for MuJoCo
     change no inertia. Measured: ≤ 6e-16 relative for every type."""
-    import pinocchio as pin
 
     rd = plant.robot.dynamics
     model = plant.model
@@ -71,16 +72,7 @@ def test_mass_matrix_matches_pinocchio(plant):
     rng = np.random.default_rng(7)
     worst = 0.0
     for _ in range(20):
-        qf = pin.neutral(rd.model)
-        qf[0:3] = rng.uniform(-3, 3, 3)
-        quat = rng.normal(size=4)
-        qf[3:7] = quat / np.linalg.norm(quat)
-        qf[7:] = rng.uniform(-3, 3, rd.model.nq - 7)
-        M_pin = rd.mass_matrix_full(qf)
-        data.qpos[:] = qpos_from_pinocchio(qf, iq, model.nq)
-        mujoco.mj_forward(model, data)
-        M_mj = np.zeros((model.nv, model.nv))
-        mujoco.mj_fullM(model, data, M_mj)
+        M_pin, M_mj = mass_matrices(rd, model, data, rng, iq)
         TP = velocity_map(data.xmat[plant.index.chassis_body].reshape(3, 3), iv, model.nv)
         worst = max(worst, np.max(np.abs(TP.T @ M_mj @ TP - M_pin)) / np.max(np.abs(M_pin)))
     assert worst < 1e-9

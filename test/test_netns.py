@@ -9,12 +9,13 @@ import json
 import os
 import re
 import shutil
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from helpers import stop
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -65,17 +66,6 @@ def start_in(ns, exe, *ros_args):
     return subprocess.Popen(["ip", "netns", "exec", ns, str(BIN / exe), "--ros-args", "--params-file", str(CONFIG),
                              *ros_args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True, env=env)
-
-
-def stop(proc, timeout=10.0):
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        out, _ = proc.communicate()
-    return proc.returncode, out
 
 
 def link_bytes(ns, dev):

@@ -3,7 +3,6 @@
 
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
@@ -11,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from helpers import stop
 import rclpy
 from rclpy.context import Context
 from nav_msgs.msg import Odometry
@@ -36,18 +37,6 @@ def start(exe, *ros_args, env=None):
     return subprocess.Popen([str(BIN / exe), "--ros-args", "--params-file", str(CONFIG), *ros_args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
                             env={**os.environ, "RCUTILS_COLORIZED_OUTPUT": "0", **(env or {})})
-
-
-def stop(proc, timeout=10.0):
-    """SIGINT (Ctrl-C), then SIGKILL if it does not exit; returns (exit code, output)."""
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        out, _ = proc.communicate()
-    return proc.returncode, out
 
 
 class Probe:

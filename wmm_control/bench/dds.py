@@ -98,19 +98,23 @@ def _run_stack(config: str, overrides: list[str], sim_argv: list[str], timeout_s
 
 
 def lockstep_multiprocess(config: str, *, duration_s: float, plant: str = "ideal", timeout_s: float = 120.0,
-                          keep_logs: Path | None = None) -> dict:
-    """Lockstep steps per second with sim, reference and controller in three processes."""
+                          keep_logs: Path | None = None, hot_loop: bool = True) -> dict:
+    """Lockstep steps per second with sim, reference and controller in three processes (``hot_loop=False``:
+    the nodes spun by plain rclpy executors, WMM_HOT_LOOP=0, for comparison)."""
+    env = _env()
+    if not hot_loop:
+        env["WMM_HOT_LOOP"] = "0"
     with tempfile.TemporaryDirectory(prefix="wmm_bench_") as tmp:
         folder = keep_logs or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         log, code = _run_stack(config, [f"sim.duration={duration_s}", "sim.mode=lockstep", f"sim.plant={plant}",
-                                        "controller.mode=lockstep"], [_exe("sim_node")], timeout_s, folder, _env())
+                                        "controller.mode=lockstep"], [_exe("sim_node")], timeout_s, folder, env)
         m = _FINISHED.search(log)
         if code != 0 or m is None:
             raise RuntimeError(f"multi-process lockstep run failed (sim exit {code}): {log[-800:]}")
         steps, wall = int(m.group(1)), float(m.group(2))
         return {"steps_per_s": steps / wall, "steps": steps, "wall_s": wall, "plant": plant,
-                "executor": _env()["WMM_EXECUTOR"]}
+                "executor": env["WMM_EXECUTOR"], "hot_loop": hot_loop}
 
 
 def lockstep_inprocess(config: str, *, duration_s: float, plant: str = "ideal") -> dict:
@@ -143,7 +147,10 @@ def realtime_1khz(config: str, *, duration_s: float = 21.0, plant: str = "ideal"
     keep = wall - wall[0] >= RT_WARMUP_S
     period_err = np.abs(np.diff(wall) - dt)[keep[1:]]
     missed = ~fresh[keep]
+    seconds = np.floor(wall[keep] - wall[keep][0]).astype(int)
+    by_second = [round(float(np.mean(missed[seconds == s])), 4) for s in range(int(seconds.max()) + 1)]
     return {"miss_fraction": float(np.mean(missed)), "jitter_p99_us": float(np.percentile(period_err, 99) * 1e6),
+            "miss_fraction_by_second": by_second,
             "periods": int(keep.sum()), "missed": int(missed.sum()),
             "period_mean_us": float(np.mean(np.diff(wall)[keep[1:]]) * 1e6),
             "achieved_rate_hz": float((keep.sum() - 1) / (wall[keep][-1] - wall[keep][0])),

@@ -2,10 +2,15 @@
 
 The parent process publishes a small Float64MultiArray on ``/wmm_bench/ping``; a child process (this
 module run with ``--echo``) answers each one on ``/wmm_bench/pong``; the parent sends the next ping from
-the pong's callback. Same QoS (RELIABLE, KEEP_LAST 10), raw (serialised) messages and executor as the
-stack's nodes (:func:`wmm_control.nodes.spin.make_executor`; ``executor="single"`` as `wmm demo` starts
-the node processes, since the EventsExecutor of these wheels stalls between processes), so that the ratio
-lockstep / ping-pong measures what the nodes add to the bare transport.
+the pong's callback. Same QoS as the stack's per-step streams (RELIABLE, KEEP_LAST 1000) and raw
+(serialised) messages. ``executor``:
+
+- ``"single"`` (the bare rclpy ping-pong of `wmm bench`'s ``dds_pingpong_per_s``): both sides spin an
+  rclpy SingleThreadedExecutor, as a plain rclpy program does;
+- ``"hot"``: both sides spin :class:`wmm_control.nodes.spin.HotLoop`, as the node processes do (a wait
+  set of the one subscription, messages taken straight off it): the transport's own ceiling in Python,
+  reported as ``dds_pingpong_hot_per_s``;
+- ``"events"``: rclpy's experimental EventsExecutor (stalls between processes in some runs here).
 
 Run it alone: ``python -m wmm_control.bench.pingpong [--seconds S]`` prints round trips per second.
 """
@@ -33,14 +38,25 @@ def _echo(kind: str) -> int:
 
     from wmm_control.nodes import qos
 
+    from rclpy.task import Future
+
+    from wmm_control.nodes.spin import HotCallbackGroup, HotLoop
+
     rclpy.init()
     node = rclpy.create_node("wmm_bench_pong")
     pub = node.create_publisher(Float64MultiArray, PONG, qos.COMMAND_QOS)
-    node.create_subscription(Float64MultiArray, PING, pub.publish, qos.COMMAND_QOS, raw=True)
+    sub = node.create_subscription(Float64MultiArray, PING, pub.publish, qos.COMMAND_QOS, raw=True,
+                                   callback_group=HotCallbackGroup())
     executor = _executor(kind)
     executor.add_node(node)
     try:
-        executor.spin()
+        if kind == "hot":
+            loop, never = HotLoop(executor, [sub]), Future()
+            while node.context.ok():
+                loop.spin_until(never, timeout_s=0.5)
+        else:
+            while node.context.ok():
+                executor.spin_once(timeout_sec=0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -53,7 +69,7 @@ def _echo(kind: str) -> int:
 def _executor(kind: str, context=None):
     from rclpy.executors import SingleThreadedExecutor
 
-    if kind == "single":
+    if kind in ("single", "hot"):
         return SingleThreadedExecutor(context=context)
     from rclpy.experimental import EventsExecutor
 
@@ -74,6 +90,7 @@ def pingpong_per_s(seconds: float = 5.0, *, executor: str = "single", warmup_s: 
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     from wmm_control.nodes import qos
+    from wmm_control.nodes.spin import HotCallbackGroup, HotLoop
 
     child = subprocess.Popen([sys.executable, "-m", "wmm_control.bench.pingpong", "--echo", "--executor", executor],
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
@@ -106,7 +123,8 @@ def pingpong_per_s(seconds: float = 5.0, *, executor: str = "single", warmup_s: 
             state["t_sent"] = clock()
             pub.publish(raw)
 
-        sub = node.create_subscription(Float64MultiArray, PONG, on_pong, qos.COMMAND_QOS, raw=True)
+        sub = node.create_subscription(Float64MultiArray, PONG, on_pong, qos.COMMAND_QOS, raw=True,
+                                       callback_group=HotCallbackGroup())
         executor.add_node(node)
         # discovery: wait until both directions are matched, then serve the first ping
         deadline = time.monotonic() + timeout_s
@@ -118,7 +136,10 @@ def pingpong_per_s(seconds: float = 5.0, *, executor: str = "single", warmup_s: 
         state["t0"] = clock()
         state["t_sent"] = clock()
         pub.publish(raw)
-        executor.spin_until_future_complete(done, timeout_sec=seconds + warmup_s + timeout_s)
+        if kind == "hot":
+            HotLoop(executor, [sub]).spin_until(done, timeout_s=seconds + warmup_s + timeout_s)
+        else:
+            executor.spin_until_future_complete(done, timeout_sec=seconds + warmup_s + timeout_s)
         if not done.done():
             raise RuntimeError("ping-pong: no answer from the echo process")
         rtt = np.array(rtts)
@@ -141,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--echo", action="store_true", help="run the echo side (child process)")
     ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--executor", choices=("single", "events"), default="single")
+    ap.add_argument("--executor", choices=("single", "hot", "events"), default="single")
     a = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if a.echo:

@@ -1,7 +1,7 @@
 """The sim node with a recorder of its realtime steps, for :func:`wmm_control.bench.dds.realtime_1khz`.
 
-Per realtime step (timer callback): the wall time (perf_counter) and whether a command arrived since the
-previous step. Written to ``$WMM_BENCH_RT_OUT`` (npz: wall, fresh, dt) when the run ends. Run as
+Per realtime step: the wall time (perf_counter) and whether a new command arrived since the previous step
+(the stepping thread takes the commands at the start of each step: "new" = taken by this step). Written to ``$WMM_BENCH_RT_OUT`` (npz: wall, fresh, dt) when the run ends. Run as
 ``python -m wmm_control.bench.rt_sim --ros-args --params-file FILE`` (what sim_node takes).
 """
 
@@ -29,16 +29,16 @@ class RecordingSimNode(SimNode):
         self._rt_n = 0
         self._rt_prev = None  # monotonic time of the previous step
 
-    def _on_step_timer(self) -> None:
-        if not (self.paused or self.finished.done()) and self._rt_n < self._rt_wall.size:
+    def _step_realtime(self) -> None:
+        if self._rt_n < self._rt_wall.size:
             now = time.monotonic()
-            cmd = getattr(self, "_cmd_wall", None)  # arrival of the newest command (SimNode, monotonic)
+            cmd = self._cmd_wall  # when the newest command was taken (this step's drain, or earlier)
             prev = self._rt_prev
             self._rt_fresh[self._rt_n] = cmd is not None and (prev is None or cmd > prev)
             self._rt_wall[self._rt_n] = time.perf_counter()
             self._rt_n += 1
             self._rt_prev = now
-        super()._on_step_timer()
+        super()._step_realtime()
 
     def _finish(self) -> None:
         super()._finish()

@@ -9,9 +9,9 @@ tick) and /diagnostics (about 1 Hz: loop period and compute time, rejected messa
   was malformed / non-finite. A state the preview window does not cover yet waits for the next window
   (counted as ``reference_wait``; the reference publishes far enough ahead that this should not happen
   once the first window is in: waiting for that one is ``reference_first_wait``).
-- ``mode: realtime``: a timer at ``rate_hz`` on the node clock (sim time) runs the law with the latest
-  state; zero effort when that state is older than ``state_timeout`` (``stale``), invalid, or not
-  covered by the window.
+- ``mode: realtime``: a timer at ``rate_hz`` on the node clock (sim time, ticked straight from /clock:
+  :class:`~wmm_control.nodes.slow_clock.SimTimeTimer`) runs the law with the latest state; zero effort when
+  that state is older than ``state_timeout`` (``stale``), invalid, or not covered by the window.
 - Sim time going backwards (the sim was reset) resets the adaptive state.
 - ``ros2 param set``: the complete new parameter set is validated first (types and ranges, then the law's
   own ``configure`` on a copy of the controller: lengths, signs, SPR (48); then (17) for the current
@@ -41,8 +41,8 @@ from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
 from wmm_control.nodes.messages import (CommandEncoder, InternalsEncoder, StateDecoder, actuator_order,
                                         read_reference)
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
-from wmm_control.nodes.slow_clock import follow_clock_slowly
-from wmm_control.nodes.spin import run_main
+from wmm_control.nodes.slow_clock import SimTimeTimer, follow_clock_slowly
+from wmm_control.nodes.spin import HotCallbackGroup, run_main
 from wmm_control.params import SCHEMAS
 
 __all__ = ["ControllerNode", "main"]
@@ -75,6 +75,7 @@ class ControllerNode(Node):
         self._command = CommandEncoder(order)
         self._internals = InternalsEncoder(self.outputs, self.actuators, self.ctrl.state.alpha.size, order)
         self.window = None
+        self._sim_timer: SimTimeTimer | None = None
         self._q, self._v = np.zeros(desc.nq), np.zeros(desc.p)
         self._state_ns: int | None = None  # stamp of the latest complete state
         self._state_ok = False
@@ -95,13 +96,21 @@ class ControllerNode(Node):
         self._int_pub = self.create_publisher(JointState, qos.INTERNALS, qos.INTERNALS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
         # raw: the state is read from the serialized bytes (wmm_control.nodes.cdr), no message objects
-        self.create_subscription(JointState, qos.JOINT_STATES, self._on_joint_states, qos.STATE_QOS, raw=True)
-        self.create_subscription(Odometry, qos.ODOM, self._on_odom, qos.STATE_QOS, raw=True)
+        group = HotCallbackGroup()
+        hot = [self.create_subscription(JointState, qos.JOINT_STATES, self._on_joint_states, qos.STATE_QOS, raw=True,
+                                        callback_group=group),
+               self.create_subscription(Odometry, qos.ODOM, self._on_odom, qos.STATE_QOS, raw=True,
+                                        callback_group=group)]
         self.create_subscription(JointTrajectory, qos.REFERENCE, self._on_reference, qos.REFERENCE_QOS)
-        if self.mode == "realtime":
-            self.create_timer(1.0 / P["rate_hz"], self._on_timer)  # node clock: sim time
+        if self.mode == "realtime" and self._time_source.ros_time_is_active:
+            # the rate_hz timer on sim time, ticked as the state of its tick time arrives (nodes.slow_clock)
+            self._sim_timer = SimTimeTimer(self, int(round(1e9 / P["rate_hz"])), self._on_timer, callback_group=group)
+            hot.append(self._sim_timer.subscription)
+        elif self.mode == "realtime":  # use_sim_time:=false: a wall-clock timer
+            self.create_timer(1.0 / P["rate_hz"], self._on_timer)
         else:  # lockstep ticks on the state stamps: sim time only stamps /diagnostics, no /clock callback per step
             self._slow_clock = follow_clock_slowly(self, period_s=CLOCK_POLL_PERIOD_S)
+        self.hot_subscriptions = hot  # served by nodes.spin.HotLoop under `ros2 run`
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"{self.ctrl.name} at {P['rate_hz']:g} Hz ({self.mode}), outputs {self.outputs}, "
                                f"actuators {self.actuators}")
@@ -163,6 +172,8 @@ class ControllerNode(Node):
         self._state_ns, self._state_ok = t_ns, ok
         self._state_wall = time.monotonic()
         if self.mode != "lockstep":
+            if self._sim_timer is not None:  # the state of t_k says sim time reached t_k: tick now if due
+                self._sim_timer.on_state(t_ns)
             return
         if self._pending_ns is not None:  # every state is answered, in order
             self.events.add("superseded_state")

@@ -1,4 +1,4 @@
-"""Sim time followed at a low rate: /clock polled by a wall-clock timer instead of a callback per message.
+"""Sim time from /clock without rclpy's TimeSource callback: polled slowly, or driving a sim-time timer.
 
 rclpy's TimeSource (``use_sim_time``) wakes the executor for every /clock message, i.e. at 1 kHz, in a
 node that needs sim time only to the tens of milliseconds (the reference node rolls its 0.5 s preview
@@ -8,6 +8,12 @@ polls it every ``period_s`` of wall time, taking only the newest sample (KEEP_LA
 ignores callback groups still delivers to a callback that only keeps the bytes. The node clock
 is set as TimeSource sets it (``set_ros_time_override``), so sim-time timers and jump callbacks (a
 backward jump = the sim's reset) work as before, only with up to ``period_s`` of wall-time lag.
+
+:class:`SimTimeTimer` is the other way round, for the realtime controller: a fixed-rate timer on sim time
+whose callback runs as soon as sim time reaches its next tick, told by /clock or by the state's own stamp
+(an rclpy timer on sim time needs TimeSource's /clock callback and then a second executor wake-up for the
+timer itself, and runs the law on whatever state came before that /clock; the subscription here can be a
+hot subscription of :class:`wmm_control.nodes.spin.HotLoop`).
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from wmm_control.nodes import qos
 
-__all__ = ["follow_clock_slowly", "SlowClock"]
+__all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "clock_ns"]
 
 
 class _NeverReady(CallbackGroup):
@@ -39,16 +45,37 @@ class _NeverReady(CallbackGroup):
         pass
 
 
+def clock_ns(msg: bytes) -> int:
+    """rosgraph_msgs/Clock, serialized (CDR) → sim time [integer ns]."""
+    big = len(msg) > 1 and msg[1] == 0  # CDR encapsulation 0x0000 = big endian, 0x0001 = little
+    sec, nsec = struct.unpack_from(">iI" if big else "<iI", msg, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def _take_over_clock(node: Node):
+    """Destroy the TimeSource's own /clock subscription of ``node``; returns the TimeSource."""
+    source = node._time_source  # noqa: SLF001 - the TimeSource the node clock is attached to
+    sub = source._clock_sub  # noqa: SLF001
+    if sub is not None:  # stop rclpy's per-message callback
+        node.destroy_subscription(sub)
+        source._clock_sub = None  # noqa: SLF001
+    return source
+
+
+def _set_node_time(source, t_ns: int) -> None:
+    """Set every clock attached to ``source`` to sim time ``t_ns``, as TimeSource.clock_callback does."""
+    now = Time(nanoseconds=t_ns, clock_type=ClockType.ROS_TIME)
+    source._last_time_set = now  # noqa: SLF001
+    for clock in source._associated_clocks:  # noqa: SLF001
+        clock.set_ros_time_override(now)
+
+
 class SlowClock:
     """The node's sim time from /clock, polled every ``period_s`` [s, wall] (see the module docstring)."""
 
     def __init__(self, node: Node, *, period_s: float) -> None:
         self._node = node
-        self._source = node._time_source  # noqa: SLF001 - the TimeSource the node clock is attached to
-        sub = self._source._clock_sub  # noqa: SLF001
-        if sub is not None:  # stop rclpy's per-message callback
-            node.destroy_subscription(sub)
-            self._source._clock_sub = None  # noqa: SLF001
+        self._source = _take_over_clock(node)
         self._newest: bytes | None = None  # set by the callback if an executor serves it anyway
         self._sub = node.create_subscription(ClockMsg, qos.CLOCK, self._on_clock,
                                              QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
@@ -71,16 +98,73 @@ class SlowClock:
                 newest = taken[0]
         if newest is None or not self._source.ros_time_is_active:
             return
-        big = len(newest) > 1 and newest[1] == 0  # CDR encapsulation 0x0000 = big endian, 0x0001 = little
-        sec, nsec = struct.unpack_from(">iI" if big else "<iI", newest, 4)
-        t_ns = sec * 1_000_000_000 + nsec
+        t_ns = clock_ns(newest)
         if t_ns == self._last_ns:
             return
         self._last_ns = t_ns
-        now = Time(nanoseconds=t_ns, clock_type=ClockType.ROS_TIME)
-        self._source._last_time_set = now  # noqa: SLF001 - as TimeSource.clock_callback does
-        for clock in self._source._associated_clocks:  # noqa: SLF001
-            clock.set_ros_time_override(now)
+        _set_node_time(self._source, t_ns)
+
+
+class SimTimeTimer:
+    """Call ``callback()`` once per ``period_ns`` of sim time, as soon as sim time reaches each tick.
+
+    Ticks fall on t = 0, period, 2 period, …; a late timer fires once, not once per missed period (like an
+    rclpy timer), and the next tick is the first multiple of the period after the time that fired it.
+    Sim time comes from /clock and, through :meth:`on_state`, from the stamps of the states: the state of
+    t_k says sim time has reached t_k. The sim publishes /clock t_k just before the state of t_k, so a
+    tick that /clock makes due waits for that state (the law then runs on it, not on the state of
+    t_(k-1)); it fires at the next /clock instead if the state never comes (the sim publishes states at a
+    lower rate, or has stopped publishing them: the callback's stale check then applies). Sim time going
+    back by more than a period, or to 0 (a reset), re-phases: the next time ticks at once. Use with
+    ``use_sim_time`` (the node clock must be ROS time); the node clock follows the newest time seen.
+    """
+
+    def __init__(self, node: Node, period_ns: int, callback, *, callback_group=None) -> None:
+        if period_ns <= 0:
+            raise ValueError(f"SimTimeTimer: period must be positive, got {period_ns} ns")
+        self._source = _take_over_clock(node)
+        self.period_ns = int(period_ns)
+        self._callback = callback
+        self._next_ns = 0
+        self._last_ns: int | None = None
+        self._deferred = False  # /clock made a tick due; waiting for its state
+        self.ticks = 0
+        self.subscription = node.create_subscription(
+            ClockMsg, qos.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+            raw=True, callback_group=callback_group)
+
+    def _on_clock(self, msg: bytes) -> None:
+        self.on_clock(clock_ns(msg))
+
+    def _now(self, t_ns: int) -> bool:
+        """Take t as the current sim time; False for a time already passed (a late message)."""
+        if self._last_ns is not None and t_ns < self._last_ns:
+            if t_ns != 0 and self._last_ns - t_ns <= self.period_ns:
+                return False
+            self._next_ns, self._deferred = t_ns, False  # a reset: tick now, then every period from here
+        self._last_ns = t_ns
+        _set_node_time(self._source, t_ns)
+        return True
+
+    def _fire(self, t_ns: int) -> None:
+        self._next_ns = (t_ns // self.period_ns + 1) * self.period_ns
+        self._deferred = False
+        self.ticks += 1
+        self._callback()
+
+    def on_clock(self, t_ns: int) -> None:
+        """/clock says sim time is t."""
+        if not self._now(t_ns):
+            return
+        if self._deferred:  # the state of the previous due tick never came: tick on what there is
+            self._fire(self._next_ns)
+        if t_ns >= self._next_ns:
+            self._deferred = True
+
+    def on_state(self, t_ns: int) -> None:
+        """A state stamped t arrived (its sim time has been reached)."""
+        if self._now(t_ns) and t_ns >= self._next_ns:
+            self._fire(t_ns)
 
 
 def follow_clock_slowly(node: Node, *, period_s: float = 0.01) -> SlowClock | None:

@@ -1,34 +1,54 @@
-"""Executors and the common ``main()`` of the nodes.
+"""Executors, the hot loop, and the common ``main()`` of the nodes.
 
-The executor is rclpy's EventsExecutor where this rclpy has it (several times less overhead per callback
-than SingleThreadedExecutor, which matters for lockstep steps per second), else SingleThreadedExecutor.
-``WMM_EXECUTOR=single`` forces the latter. Spin it in slices with a timeout (``spin_once`` or
-``spin_until_future_complete(..., timeout_sec=...)``): its ``spin()`` and its untimed
-``spin_until_future_complete`` busy-loop and never return after a shutdown (rclpy 7.1.6).
+- :func:`make_executor`: rclpy's SingleThreadedExecutor; ``WMM_EXECUTOR=events`` opts into the
+  experimental EventsExecutor (in rclpy 7.1.6 it stalled between processes and lost early messages in
+  some runs; its ``spin()`` and untimed ``spin_until_future_complete`` busy-loop and ignore shutdown, so it
+  is always spun in slices with a timeout here).
+- :class:`HotLoop`: how a node process spins when the node names ``hot_subscriptions`` (the messages of
+  the control loop). SingleThreadedExecutor rebuilds a wait set of every entity of the node (its
+  subscriptions, timers, the six parameter services, guard conditions) and dispatches through a task on
+  every wake-up: ~60 µs of Python per message on this machine, more than the transport's own cost. The hot
+  loop waits on a wait set of the hot subscriptions alone, takes their messages as they arrive
+  (``take_message``) and hands them to the subscription's own callback; everything else (timers,
+  services, parameters, other subscriptions) is served by the executor, without waiting, at least every
+  ``slice_s`` of wall time. One thread: callbacks never run concurrently. Hot subscriptions belong to a
+  :class:`HotCallbackGroup`, which the loop claims while it runs: the executor then leaves them out of its
+  wait set (with no hot loop, e.g. nodes in one executor in the tests, they are ordinary subscriptions).
+- ``WMM_HOT_LOOP=0`` turns the hot loop off (plain executor spinning), for comparison.
 """
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
 import sys
-from typing import Callable
+import time
+from typing import Callable, Sequence
 
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import (ConditionReachedException, ExternalShutdownException, ShutdownException,
+                             SingleThreadedExecutor, TimeoutException)
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 from rclpy.task import Future
 
 from wmm_control.errors import WmmError
 
-__all__ = ["make_executor", "run_main", "set_realtime_priority", "SPIN_SLICE_S"]
+__all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "drain", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
 
 SPIN_SLICE_S = 0.5  # [s] spin in slices, checking for shutdown in between
+HOT_SLICE_S = 0.02  # [s, wall] hot loop: the executor serves the node's other entities at least this often
+HOT_MAX_CALLBACKS = 16  # hot loop: at most this many executor callbacks per slice (then the hot path again)
 
 
 def make_executor(context: Context | None = None):
-    """An executor for ``context``: EventsExecutor when available (and not WMM_EXECUTOR=single)."""
-    if os.environ.get("WMM_EXECUTOR", "events") != "single":
+    """An executor for ``context``: SingleThreadedExecutor, or EventsExecutor with WMM_EXECUTOR=events."""
+    if os.environ.get("WMM_EXECUTOR", "single") == "events":
         try:
             from rclpy.experimental import EventsExecutor
         except ImportError:
@@ -36,6 +56,143 @@ def make_executor(context: Context | None = None):
         else:
             return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
+
+
+class HotCallbackGroup(CallbackGroup):
+    """A reentrant callback group whose entities an executor does not serve while a HotLoop claims it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.claimed = False
+
+    def can_execute(self, entity) -> bool:  # noqa: D102
+        return not self.claimed
+
+    def beginning_execution(self, entity) -> bool:  # noqa: D102
+        return not self.claimed
+
+    def ending_execution(self, entity) -> None:  # noqa: D102
+        pass
+
+
+def _dispatcher(sub: Subscription):
+    """(take, msg_type, raw, deliver) of a subscription: ``deliver(taken)`` calls its callback as an executor
+    would (with the message info when the callback takes two arguments)."""
+    callback = sub.callback
+    if sub._callback_type is Subscription.CallbackType.WithMessageInfo:  # noqa: SLF001
+        def deliver(taken):
+            callback(*taken)
+    else:
+        def deliver(taken):
+            callback(taken[0])
+    return sub.handle.take_message, sub.msg_type, sub.raw, deliver
+
+
+def drain(subscription: Subscription, limit: int = 10_000) -> int:
+    """Deliver the messages waiting on ``subscription`` (at most ``limit``) to its callback, in order,
+    without waiting; returns how many. For a thread that serves a subscription itself (the realtime sim's
+    stepping thread), with the subscription in a claimed :class:`HotCallbackGroup`."""
+    take, msg_type, raw, deliver = _dispatcher(subscription)
+    n = 0
+    with subscription.handle:
+        while n < limit:
+            taken = take(msg_type, raw)
+            if taken is None:
+                break
+            deliver(taken)
+            n += 1
+    return n
+
+
+class HotLoop:
+    """Spin ``executor`` (holding the node) with ``subscriptions`` served from a wait set of their own.
+
+    Messages of one hot subscription are delivered in arrival order; when several are pending, the
+    subscriptions are drained in the order given, one message each per round.
+    """
+
+    def __init__(self, executor: SingleThreadedExecutor, subscriptions: Sequence[Subscription], *,
+                 slice_s: float = HOT_SLICE_S) -> None:
+        if not subscriptions:
+            raise ValueError("HotLoop: no hot subscriptions")
+        self.executor = executor
+        self.subscriptions = list(subscriptions)
+        self.slice_ns = int(slice_s * 1e9)
+        self.hot_messages = 0  # delivered by the hot path (not by the executor)
+        self.slices = 0
+        self.waits = 0
+
+    def _serve_executor(self) -> None:
+        """Run the executor's ready callbacks (at most HOT_MAX_CALLBACKS), without waiting."""
+        for _ in range(HOT_MAX_CALLBACKS):
+            try:
+                handler, _, _ = self.executor.wait_for_ready_callbacks(0.0)
+            except (TimeoutException, ConditionReachedException):
+                return
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+
+    def spin_until(self, future: Future, *, timeout_s: float | None = None) -> bool:
+        """Serve until ``future`` is done, the context shuts down or ``timeout_s`` [wall] passes; True when
+        the future is done. Raises ExternalShutdownException when the context was shut down."""
+        ctx = self.executor._context  # noqa: SLF001 - the context the executor (and the node) belong to
+        subs = self.subscriptions
+        end = None if timeout_s is None else time.monotonic_ns() + int(timeout_s * 1e9)
+        clock = time.monotonic_ns
+        groups = {id(s.callback_group): s.callback_group for s in subs
+                  if isinstance(s.callback_group, HotCallbackGroup)}.values()
+        if not ctx.ok():
+            raise ExternalShutdownException()
+        with contextlib.ExitStack() as held:
+            for group in groups:
+                group.claimed = True
+                held.callback(setattr, group, "claimed", False)
+            try:
+                held.enter_context(ctx.handle)
+                takes = []
+                for sub in subs:
+                    held.enter_context(sub.handle)
+                    takes.append(_dispatcher(sub))
+            except InvalidHandle:  # destroyed meanwhile (shutdown)
+                raise ExternalShutdownException() from None
+            wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, ctx.handle)
+            next_slice = clock()
+            while not future.done():
+                took = False
+                for take, msg_type, raw, deliver in takes:
+                    taken = take(msg_type, raw)
+                    if taken is not None:
+                        took = True
+                        self.hot_messages += 1
+                        deliver(taken)
+                now = clock()
+                if now >= next_slice:
+                    if not ctx.ok():
+                        raise ExternalShutdownException()
+                    try:
+                        self._serve_executor()
+                    except ShutdownException:
+                        raise ExternalShutdownException() from None
+                    self.slices += 1
+                    next_slice = clock() + self.slice_ns
+                    if end is not None and now >= end:
+                        break
+                    continue
+                if took or future.done():
+                    continue
+                wait_set.clear_entities()
+                for sub in subs:
+                    wait_set.add_subscription(sub.handle)
+                until = next_slice if end is None else min(next_slice, end)
+                self.waits += 1
+                try:
+                    wait_set.wait(max(until - now, 0))
+                except Exception:  # noqa: BLE001 - the context went away during the wait
+                    if ctx.ok():
+                        raise
+                    raise ExternalShutdownException() from None
+        return future.done()
 
 
 def set_realtime_priority(priority: int, logger=None) -> bool:
@@ -50,9 +207,17 @@ def set_realtime_priority(priority: int, logger=None) -> bool:
     return True
 
 
+def hot_loop_enabled() -> bool:
+    """False when WMM_HOT_LOOP=0 (plain executor spinning, for comparison)."""
+    return os.environ.get("WMM_HOT_LOOP", "1") != "0"
+
+
 def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> int:
     """Init rclpy with ``args``, build the node, spin until Ctrl-C, external shutdown or the node's
     ``finished`` future (if it has one) completes; always destroy the node and shut down.
+
+    A node with a non-empty ``hot_subscriptions`` list is spun by a :class:`HotLoop` (with a
+    SingleThreadedExecutor for the rest), unless WMM_HOT_LOOP=0.
 
     Returns the process exit code: the node's ``exit_code`` (0 unless it failed while running), 0 after
     Ctrl-C / external shutdown, or 2 after a WmmError at start-up (one line on stderr).
@@ -61,13 +226,20 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
     node = executor = None
     try:
         node = factory()
-        executor = make_executor()
+        gc.collect()
+        gc.freeze()  # the start-up objects (modules, model, numba) leave the collector: no long gen-2 pauses
+        hot = list(getattr(node, "hot_subscriptions", None) or ()) if hot_loop_enabled() else []
+        executor = SingleThreadedExecutor() if hot else make_executor()
         executor.add_node(node)
         finished = getattr(node, "finished", None) or Future()
+        loop = HotLoop(executor, hot) if hot else None
         # Always with a timeout: this rclpy's EventsExecutor busy-loops and ignores shutdown (Ctrl-C,
         # SIGTERM) in spin() and in spin_until_future_complete() without one.
         while node.context.ok() and not finished.done():
-            executor.spin_until_future_complete(finished, timeout_sec=SPIN_SLICE_S)
+            if loop is not None:
+                loop.spin_until(finished, timeout_s=SPIN_SLICE_S)
+            else:
+                executor.spin_until_future_complete(finished, timeout_sec=SPIN_SLICE_S)
         return int(getattr(node, "exit_code", 0))
     except WmmError as err:
         print(f"{name}: error: {err}", file=sys.stderr)

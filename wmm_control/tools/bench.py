@@ -78,21 +78,32 @@ def run_bench(config: str, *, quick: bool, headless_plant: str = "mujoco", dds_p
         det[f"headless_{plant}"] = h
     doc["headless_realtime_factor"] = det[f"headless_{headless_plant}"]["realtime_factor"]
     doc["headless_realtime_factor_ideal"] = det["headless_ideal"]["realtime_factor"]
-    # ping-pong before and after the lockstep runs (same run, same machine state as far as possible)
-    pp = [part("ping-pong", lambda: pingpong.pingpong_per_s(size["pingpong_s"]))]
+    # ping-pongs before and after the lockstep runs (same run, same machine state as far as possible):
+    # the bare rclpy one (executor) and the one spun like the node processes (HotLoop)
+    def pingpongs():
+        return (part("ping-pong (rclpy executor)", lambda: pingpong.pingpong_per_s(size["pingpong_s"])),
+                part("ping-pong (hot loop)", lambda: pingpong.pingpong_per_s(size["pingpong_s"], executor="hot")))
+
+    pp = [pingpongs()]
     ls = [part("lockstep, 3 processes", lambda: dds.lockstep_multiprocess(config, duration_s=size["lockstep_s"],
                                                                           plant=dds_plant))
           for _ in range(size["lockstep_repeats"])]
-    pp.append(part("ping-pong", lambda: pingpong.pingpong_per_s(size["pingpong_s"])))
+    ls_exec = part("lockstep, 3 processes, plain executors (WMM_HOT_LOOP=0)", lambda: dds.lockstep_multiprocess(
+        config, duration_s=size["lockstep_s"], plant=dds_plant, hot_loop=False))
+    pp.append(pingpongs())
     ip = part("lockstep, one process", lambda: dds.lockstep_inprocess(config, duration_s=size["inprocess_s"],
                                                                       plant=dds_plant))
-    det["pingpong"], det["lockstep_multiprocess"], det["lockstep_inprocess"] = pp, ls, ip
+    det["pingpong"], det["pingpong_hot"] = [p[0] for p in pp], [p[1] for p in pp]
+    det["lockstep_multiprocess"], det["lockstep_inprocess"] = ls, ip
+    det["lockstep_multiprocess_plain_executors"] = ls_exec
     import numpy as np
 
     doc["dds_lockstep_steps_per_s"] = float(np.median([r["steps_per_s"] for r in ls]))
     doc["dds_inprocess_steps_per_s"] = ip["steps_per_s"]
-    doc["dds_pingpong_per_s"] = float(np.median([r["per_s"] for r in pp]))
+    doc["dds_pingpong_per_s"] = float(np.median([r["per_s"] for r in det["pingpong"]]))
     doc["dds_ratio"] = doc["dds_lockstep_steps_per_s"] / doc["dds_pingpong_per_s"]
+    doc["dds_pingpong_hot_per_s"] = float(np.median([r["per_s"] for r in det["pingpong_hot"]]))
+    doc["dds_ratio_hot"] = doc["dds_lockstep_steps_per_s"] / doc["dds_pingpong_hot_per_s"]
     rt = part("realtime 1 kHz", lambda: dds.realtime_1khz(config, duration_s=size["realtime_s"], plant=dds_plant))
     det["realtime_1khz"] = rt
     doc["realtime_1khz_miss_fraction"] = rt["miss_fraction"]

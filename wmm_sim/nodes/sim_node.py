@@ -14,8 +14,9 @@ Modes (parameter ``mode``):
 - ``realtime``: step at 1/dt of wall time with the newest command, or zero effort when that command is
   older than ``command_timeout`` (the watchdog, reported in /diagnostics). The steps run on a thread of
   their own with absolute-deadline sleeps (an rclpy timer on the executor reached only ~830 Hz at 1 kHz
-  on a loaded 2-core machine); the executor keeps serving the command subscription, services and
-  parameters, and one lock guards the state the two threads share. A step more than
+  on a loaded 2-core machine); that thread also takes the commands, at the start of each step (so a
+  command's age is counted from the step that first saw it); the executor serves services, parameters
+  and diagnostics, and one lock guards the state the two threads share. A step more than
   ``REALTIME_MAX_LAG_PERIODS`` late drops the missed periods (counted as ``events/overruns``) instead of
   stepping back to back.
 
@@ -46,7 +47,7 @@ from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
 from wmm_control.nodes.messages import CommandDecoder, StateEncoder, actuator_order, set_stamp
 from wmm_control.nodes.ros_params import LiveParams
-from wmm_control.nodes.spin import run_main, set_realtime_priority
+from wmm_control.nodes.spin import HotCallbackGroup, drain, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.plants import make_plant
@@ -93,8 +94,12 @@ class SimNode(Node):
         self._js_pub = self.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
         self._odom_pub = self.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+        self._cmd_group = HotCallbackGroup()
         self._cmd_sub = self.create_subscription(Float64MultiArray, qos.COMMANDS, self._on_command, qos.COMMAND_QOS,
-                                                 raw=True)
+                                                 raw=True, callback_group=self._cmd_group)
+        # lockstep: the commands are served by nodes.spin.HotLoop under `ros2 run`; realtime: by the
+        # stepping thread itself, at each step (nodes.spin.drain)
+        self.hot_subscriptions = [self._cmd_sub] if self.mode == "lockstep" else []
         self.create_service(SetBool, "~/pause", self._locked(self._on_pause))
         self.create_service(Trigger, "~/step", self._locked(self._on_step))
         self.create_service(Trigger, "~/reset", self._locked(self._on_reset))
@@ -165,6 +170,7 @@ class SimNode(Node):
         self._publish_state()
         if self.mode == "realtime":
             sys.setswitchinterval(min(sys.getswitchinterval(), REALTIME_SWITCH_INTERVAL_S))
+            self._cmd_group.claimed = True  # from now on the stepping thread takes the commands
             self._step_thread = threading.Thread(target=self._step_loop, name="wmm_sim_steps", daemon=True)
             self._step_thread.start()
 
@@ -193,6 +199,8 @@ class SimNode(Node):
 
     # -- stepping -------------------------------------------------------------------------------------------
     def _publish_state(self) -> None:
+        """/clock t_k, then /joint_states and /odom of t_k (in this order: the recorder stamps commands with
+        the sim time in force when they were published, so /clock t_k must precede the state they answer)."""
         plant = self.plant
         t_ns = self.k * self.dt_ns
         self._clock_pub.publish(self._encoder.clock(t_ns))
@@ -307,12 +315,18 @@ class SimNode(Node):
         return self._cmd if fresh else self._zero
 
     def _on_step_timer(self) -> None:
-        """Realtime: one step with the newest command (called by the stepping thread every dt)."""
+        """Realtime: take the commands that arrived since the last step (the newest wins), then one step
+        with it (called by the stepping thread every dt)."""
         with self._lock:
+            if self._cmd_group.claimed:
+                drain(self._cmd_sub)
             if self.paused or self.finished.done():
                 return
-            self._advance(self._realtime_command(),
-                          publish=self.k % self._publish_every == self._publish_every - 1)
+            self._step_realtime()
+
+    def _step_realtime(self) -> None:
+        """Realtime: one step with the newest command (the lock held)."""
+        self._advance(self._realtime_command(), publish=self.k % self._publish_every == self._publish_every - 1)
 
     def _step_loop(self) -> None:
         """Realtime: call _on_step_timer at absolute deadlines t_0 + i dt of the monotonic clock."""

@@ -25,7 +25,7 @@ from std_msgs.msg import Int64
 from std_srvs.srv import Trigger
 
 from wmm_control.nodes import qos
-from wmm_control.nodes.slow_clock import SimTimeTimer, clock_ns
+from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock, clock_ns
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, drain
 
 pytestmark = pytest.mark.timeout(60)
@@ -194,5 +194,23 @@ def test_sim_time_timer_ticks_once_per_period(context):
         assert ticks[-1] == 0 and len(ticks) == 6
         with pytest.raises(ValueError):
             SimTimeTimer(node, 0, lambda: None)
+    finally:
+        node.destroy_node()
+
+
+def test_state_clock_sets_the_node_clock_from_state_stamps_at_a_bounded_rate(context):
+    node = rclpy.create_node("state_clock_test", context=context,
+                             parameter_overrides=[Parameter("use_sim_time", value=True)])
+    try:
+        clock = StateClock(node, period_s=3600.0)
+        assert node._time_source._clock_sub is None  # noqa: SLF001 - no /clock subscription at all
+        clock.on_state(5_000_000)
+        assert node.get_clock().now().nanoseconds == 5_000_000
+        clock.on_state(6_000_000)  # within the wall-clock period: not set again
+        assert node.get_clock().now().nanoseconds == 5_000_000
+        fast = StateClock(node, period_s=0.0)
+        fast.on_state(7_000_000)
+        fast.on_state(0)  # a reset goes back
+        assert node.get_clock().now().nanoseconds == 0
     finally:
         node.destroy_node()

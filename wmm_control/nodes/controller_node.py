@@ -41,7 +41,7 @@ from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
 from wmm_control.nodes.messages import (CommandEncoder, InternalsEncoder, StateDecoder, actuator_order,
                                         read_reference)
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
-from wmm_control.nodes.slow_clock import SimTimeTimer, follow_clock_slowly
+from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock
 from wmm_control.nodes.spin import HotCallbackGroup, run_main
 from wmm_control.params import SCHEMAS
 
@@ -49,7 +49,7 @@ __all__ = ["ControllerNode", "main"]
 
 NODE_NAME = "wmm_controller"
 DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
-CLOCK_POLL_PERIOD_S = 0.01  # [s, wall] lockstep: how often sim time is read from /clock (nodes.slow_clock)
+CLOCK_POLL_PERIOD_S = 0.01  # [s, wall] lockstep: how often the node clock is set from the state stamps
 _PPF_KEYS = ("ppf.a", "ppf.b", "ppf.p", "ppf.mu0", "ppf.mu_inf", "ppf.lambda")
 
 
@@ -76,6 +76,7 @@ class ControllerNode(Node):
         self._internals = InternalsEncoder(self.outputs, self.actuators, self.ctrl.state.alpha.size, order)
         self.window = None
         self._sim_timer: SimTimeTimer | None = None
+        self._state_clock: StateClock | None = None
         self._q, self._v = np.zeros(desc.nq), np.zeros(desc.p)
         self._state_ns: int | None = None  # stamp of the latest complete state
         self._state_ok = False
@@ -108,8 +109,9 @@ class ControllerNode(Node):
             hot.append(self._sim_timer.subscription)
         elif self.mode == "realtime":  # use_sim_time:=false: a wall-clock timer
             self.create_timer(1.0 / P["rate_hz"], self._on_timer)
-        else:  # lockstep ticks on the state stamps: sim time only stamps /diagnostics, no /clock callback per step
-            self._slow_clock = follow_clock_slowly(self, period_s=CLOCK_POLL_PERIOD_S)
+        elif self._time_source.ros_time_is_active:  # lockstep ticks on the state stamps, which also set the
+            # node clock (it only stamps /diagnostics): no /clock subscription, no wake-up per step for it
+            self._state_clock = StateClock(self, period_s=CLOCK_POLL_PERIOD_S)
         self.hot_subscriptions = hot  # served by nodes.spin.HotLoop under `ros2 run`
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"{self.ctrl.name} at {P['rate_hz']:g} Hz ({self.mode}), outputs {self.outputs}, "
@@ -175,6 +177,8 @@ class ControllerNode(Node):
             if self._sim_timer is not None:  # the state of t_k says sim time reached t_k: tick now if due
                 self._sim_timer.on_state(t_ns)
             return
+        if self._state_clock is not None:
+            self._state_clock.on_state(t_ns)
         if self._pending_ns is not None:  # every state is answered, in order
             self.events.add("superseded_state")
             self._pending_ns = None

@@ -19,6 +19,7 @@ hot subscription of :class:`wmm_control.nodes.spin.HotLoop`).
 from __future__ import annotations
 
 import struct
+import time
 
 from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
@@ -29,7 +30,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from wmm_control.nodes import qos
 
-__all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "clock_ns"]
+__all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "StateClock", "clock_ns"]
 
 
 class _NeverReady(CallbackGroup):
@@ -165,6 +166,24 @@ class SimTimeTimer:
         """A state stamped t arrived (its sim time has been reached)."""
         if self._now(t_ns) and t_ns >= self._next_ns:
             self._fire(t_ns)
+
+
+class StateClock:
+    """The node's sim time from the stamps of the states it receives, set at most every ``period_s`` of wall
+    time: for the lockstep controller, whose ticks are the states themselves and whose clock only stamps
+    /diagnostics (a /clock subscription would add a DDS reader to the sim's /clock and a wake-up per step)."""
+
+    def __init__(self, node: Node, *, period_s: float) -> None:
+        self._source = _take_over_clock(node)
+        self._period_ns = int(period_s * 1e9)
+        self._next_wall_ns = 0
+
+    def on_state(self, t_ns: int) -> None:
+        """A state stamped t arrived."""
+        now = time.monotonic_ns()
+        if now >= self._next_wall_ns:
+            self._next_wall_ns = now + self._period_ns
+            _set_node_time(self._source, t_ns)
 
 
 def follow_clock_slowly(node: Node, *, period_s: float = 0.01) -> SlowClock | None:

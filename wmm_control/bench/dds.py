@@ -127,7 +127,9 @@ def lockstep_inprocess(config: str, *, duration_s: float, plant: str = "ideal") 
         wall = stack.run(timeout_s=max(60.0, 20 * duration_s))
         steps = stack.sim.k
         kind = type(stack.executor).__name__
-    return {"steps_per_s": steps / wall, "steps": steps, "wall_s": wall, "plant": plant, "executor": kind}
+        hot = stack.hot_loop is not None
+    return {"steps_per_s": steps / wall, "steps": steps, "wall_s": wall, "plant": plant, "executor": kind,
+            "hot_loop": hot}
 
 
 def realtime_1khz(config: str, *, duration_s: float = 21.0, plant: str = "ideal", timeout_s: float = 90.0) -> dict:

@@ -18,6 +18,7 @@ from typing import Callable
 import numpy as np
 import rclpy
 from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
 from wmm_control.nodes import qos
@@ -25,7 +26,7 @@ from wmm_control.nodes.cdr import JointStateReader
 from wmm_control.nodes.controller_node import ControllerNode
 from wmm_control.nodes.reference_node import ReferenceNode
 from wmm_control.nodes.ros_params import to_overrides
-from wmm_control.nodes.spin import make_executor
+from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, make_executor
 from wmm_control.scenario import Scenario
 
 __all__ = ["InProcessStack"]
@@ -40,9 +41,13 @@ class InProcessStack:
         The scenario whose three sections become the nodes' parameters.
     executor:
         ``None`` = :func:`~wmm_control.nodes.spin.make_executor`; or a callable ``context -> executor``.
+    hot_loop:
+        :meth:`run` spins a :class:`~wmm_control.nodes.spin.HotLoop` over the nodes' hot subscriptions (the
+        sim's commands, the controller's state, the probe's internals), as the node processes do (only
+        with a SingleThreadedExecutor; :meth:`spin_until` always spins the executor itself).
     """
 
-    def __init__(self, scenario: Scenario, *, executor: Callable | None = None):
+    def __init__(self, scenario: Scenario, *, executor: Callable | None = None, hot_loop: bool = True):
         from wmm_sim.nodes.sim_node import SimNode  # wmm_sim imports wmm_control, not the reverse at import
 
         self.context = Context()
@@ -53,7 +58,8 @@ class InProcessStack:
             self.probe = rclpy.create_node("wmm_probe", context=ctx)
             self._rows: list[tuple[int, tuple[float, ...]]] = []
             self._reader = JointStateReader()
-            self.probe.create_subscription(JointState, qos.INTERNALS, self._on_internals, 100000, raw=True)
+            self._probe_sub = self.probe.create_subscription(JointState, qos.INTERNALS, self._on_internals, 100000,
+                                                             raw=True, callback_group=HotCallbackGroup())
             self.nodes.append(self.probe)
             self.reference = ReferenceNode(context=ctx, parameter_overrides=to_overrides(scenario.reference))
             self.nodes.append(self.reference)
@@ -64,6 +70,9 @@ class InProcessStack:
             self.executor = (executor or make_executor)(ctx)
             for node in self.nodes:
                 self.executor.add_node(node)
+            hot = [*self.sim.hot_subscriptions, *self.controller.hot_subscriptions, self._probe_sub]
+            self.hot_loop = HotLoop(self.executor, hot) \
+                if hot_loop and isinstance(self.executor, SingleThreadedExecutor) else None
         except BaseException:
             self.close()
             raise
@@ -99,7 +108,10 @@ class InProcessStack:
         """Spin until the sim finishes (``duration``) and the probe has every tick's internals; returns the
         wall time of the run [s] (start of spinning to the sim's last step)."""
         t0 = time.perf_counter()
-        self.executor.spin_until_future_complete(self.sim.finished, timeout_sec=timeout_s)
+        if self.hot_loop is not None:
+            self.hot_loop.spin_until(self.sim.finished, timeout_s=timeout_s)
+        else:
+            self.executor.spin_until_future_complete(self.sim.finished, timeout_sec=timeout_s)
         wall = time.perf_counter() - t0
         if not self.sim.finished.done():
             raise TimeoutError(f"the lockstep run did not finish within {timeout_s} s (sim at step {self.sim.k})")

@@ -146,8 +146,8 @@ class HotLoop:
             raise ExternalShutdownException()
         with contextlib.ExitStack() as held:
             for group in groups:
+                held.callback(setattr, group, "claimed", group.claimed)  # restored on the way out
                 group.claimed = True
-                held.callback(setattr, group, "claimed", False)
             try:
                 held.enter_context(ctx.handle)
                 takes = []

@@ -39,7 +39,7 @@ from rclpy.task import Future
 
 from wmm_control.errors import WmmError
 
-__all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "drain", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
+__all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "drain", "hot_loop_enabled", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
 
 SPIN_SLICE_S = 0.5  # [s] spin in slices, checking for shutdown in between
 HOT_SLICE_S = 0.02  # [s, wall] hot loop: the executor serves the node's other entities at least this often

@@ -36,12 +36,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_from_rclpy, subscription_qos
 from wmm_control.bag.topics import CLOCK, DEFAULT_TOPICS, READY_TOPICS, STACK_TOPICS, clock_ns, header_stamp_ns
 from wmm_control.bag.writer import BagWriter, SimClockStamper
 from wmm_control.errors import ConfigError
+from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
 from wmm_control.scenario import nest
 
@@ -135,6 +137,7 @@ class RecorderNode(Node):
         wanted = self.p["topics"] or list(DEFAULT_TOPICS)
         self._record = {t for t in wanted if not self._excluded(t)}
         self._subs: dict = {}
+        self._hot_group = HotCallbackGroup()  # main(): the subscriptions are served by a HotLoop
         self._types: dict[str, str] = {}
         self._stamped: set[str] = set()
         self._tol_ns = int(self.p["stamp_tolerance_s"] * 1e9)
@@ -196,7 +199,8 @@ class RecorderNode(Node):
         self._types[topic] = msgtype
         if self.bag.has_header(msgtype):
             self._stamped.add(topic)
-        self._subs[topic] = self.create_subscription(message_class(msgtype), topic, _Sink(self, topic), qos, raw=True)
+        self._subs[topic] = self.create_subscription(message_class(msgtype), topic, _Sink(self, topic), qos, raw=True,
+                                                     callback_group=self._hot_group)
 
     # -- hot path -------------------------------------------------------------------------------------
     def _connection(self, topic: str):
@@ -358,9 +362,14 @@ def main(args: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     code = 0
+    never = Future()
     try:
         while not stops[0] and not node.finished:
-            executor.spin_once(timeout_sec=0.1)
+            subs = list(node._subs.values())  # noqa: SLF001 - /clock joins once the streams are matched
+            if subs and hot_loop_enabled():  # the recorded streams off their own wait set (nodes.spin)
+                HotLoop(executor, subs).spin_until(never, timeout_s=0.1)
+            else:
+                executor.spin_once(timeout_sec=0.1)
         if stops[0]:
             node.finish_reason = "signal"
         _drain(executor, node, stops)

@@ -27,6 +27,12 @@ def test_quick_bench_writes_every_key(tmp_path):
                 "dds_inprocess_steps_per_s", "dds_pingpong_per_s"):
         assert doc[key] > 0, key
     assert doc["dds_ratio"] == pytest.approx(doc["dds_lockstep_steps_per_s"] / doc["dds_pingpong_per_s"])
+    assert doc["dds_ratio_hot"] == pytest.approx(doc["dds_lockstep_steps_per_s"] / doc["dds_pingpong_hot_per_s"])
+    det = doc["details"]
+    assert [p["executor"] for p in det["pingpong"]] == ["single"] * 2  # the bare rclpy ping-pong ...
+    assert [p["executor"] for p in det["pingpong_hot"]] == ["hot"] * 2  # ... and the one spun as the nodes are
+    assert all(r["hot_loop"] for r in det["lockstep_multiprocess"]) and det["lockstep_inprocess"]["hot_loop"]
+    assert det["lockstep_multiprocess_plain_executors"]["hot_loop"] is False
     assert 0.0 <= doc["realtime_1khz_miss_fraction"] <= 1.0 and doc["realtime_1khz_jitter_p99_us"] >= 0.0
     assert doc["machine"]["cores"] >= 1 and doc["machine"]["cpu_model"]
     assert doc["versions"]["numpy"] and doc["versions"]["python"]

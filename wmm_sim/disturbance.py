@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 __all__ = ["Disturbance"]
 
@@ -24,3 +27,20 @@ class Disturbance:
         if not self.enabled:
             return np.zeros_like(v)
         return self.A * np.sin(self.f * t) + self.c * np.sign(v)
+
+    def fill(self, t: float, v: np.ndarray, out: np.ndarray) -> None:
+        """out ← τ_d(t, v) in place: the same numbers as ``__call__``, without temporary arrays (the MuJoCo
+        plant evaluates it at every physics step)."""
+        if not self.enabled:
+            out[:] = 0.0
+            return
+        _tau_d_into(float(t), v, self.A, self.f, self.c, out)
+
+
+@njit(cache=True)
+def _tau_d_into(t, v, A, f, c, out):
+    """out ← A sin(f t)·1 + c sgn(v), sgn as np.sign (±1, 0 at ±0, NaN at NaN); math.sin is np.sin's libm sin."""
+    a = A * math.sin(f * t)
+    for i in range(v.size):
+        x = v[i]
+        out[i] = a + c * (1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0 if x == 0.0 else x)

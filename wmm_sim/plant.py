@@ -19,6 +19,9 @@ Read-out, in the controller's coordinates (:mod:`wmm_control.model.kinematics`),
   P_o, ω = φ̇. γ̇, q̇_r [rad/s] are the steering and arm joint rates;
 - wheel_angles [rad]: wheel spin angles, description order, 0 at reset.
 
+The read-out (and v at every physics step, for τ_da) runs as small numba kernels on preallocated arrays, in
+the same floating-point operations as the formulas they implement.
+
 Timing: MuJoCo steps ``physics_dt`` (the model's timestep is set from it); one ``step(tau)`` holds τ for
 ``dt = n_sub · physics_dt`` (a dt that is not a whole multiple is refused, as dm_control does).
 
@@ -36,6 +39,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from wmm_control.errors import ConfigError, ModelError, PlantError
 from wmm_control.model.robot import build_robot
@@ -103,17 +107,41 @@ class MujocoPlant:
         B_a = self.B_a(q0[3:3 + self._s])
         if np.linalg.cond(B_a) > 1e12:
             raise ModelError(f"{desc.path}: B_a is singular at q0; the disturbance cannot be mapped to the actuators")
-        self._maps_const = None
-        if self._s == 0:
-            self._maps_const = (self.projection.P(np.zeros(0)).tolist(), -np.linalg.inv(B_a))
         self._fq, self._fv = idx.free_q, idx.free_v
         self._steer_q, self._steer_v = list(idx.steer_q), list(idx.steer_v)
         self._arm_q, self._arm_v = list(idx.arm_q), list(idx.arm_v)
         self._wheel_q, self._wheel_v = list(idx.wheel_q), list(idx.wheel_v)
+        # the read-out kernels' addresses: q = [x, y, φ, qpos[_q_idx]], v = [η, qvel[_v_idx]]
+        self._q_idx = np.array(idx.steer_q + idx.arm_q, dtype=np.int64)
+        self._v_idx = np.array(idx.steer_v + idx.arm_v, dtype=np.int64)
+        self._wheel_q_idx = np.array(idx.wheel_q, dtype=np.int64)
         self._act_v = np.array(idx.act_v)
-        # per wheel: centre (chassis frame), heading f at γ = 0, steering index or -1, radius, omni
-        self._wheels = [(tuple(c), tuple(w.forward), w.steer, w.radius, w.omni)
-                        for c, w in zip(idx.wheel_center.tolist(), desc.wheels)]
+        # f_act goes straight into qfrc_applied: when the actuated dofs are one block of qvel (in every robot
+        # file here), one matrix-vector product with the rows of −B_a⁻¹ in dof order (``_act_order``) writes it
+        # into a view of that block; otherwise it is scattered through ``_act_v``.
+        lo, n_act = min(idx.act_v), len(idx.act_v)
+        self._act_order = np.argsort(self._act_v)
+        self._qfrc_act = (self.data.qfrc_applied[lo:lo + n_act]
+                          if sorted(idx.act_v) == list(range(lo, lo + n_act)) else None)
+        self._ctrl = self.data.ctrl  # a view: the saturated τ is written into it
+        self._d_buf = np.empty(p)  # τ_da(t, v) of one physics step
+        self._maps_const = None
+        if self._s == 0:
+            F = -np.linalg.inv(B_a)
+            self._maps_const = (np.ascontiguousarray(self.projection.P(np.zeros(0))), F, F[self._act_order])
+        # per wheel: [centre (chassis frame), heading f at γ = 0, radius], [steering index or -1, omni, qvel address]
+        centres = idx.wheel_center.tolist()
+        self._wheel_geom = np.array([[*c, *w.forward, w.radius] for c, w in zip(centres, desc.wheels)])
+        self._wheel_int = np.array([[w.steer, w.omni, iv] for w, iv in zip(desc.wheels, idx.wheel_v)], dtype=np.int64)
+        self._n_wheels, self._n_conventional = len(desc.wheels), sum(not w.omni for w in desc.wheels)
+        self._q_buf, self._v_buf, self._angles_buf = np.empty(desc.nq), np.empty(p), np.empty(len(desc.wheels))
+        self._v_sub = np.empty(p)  # v at a later physics step of a control period
+        self._slip = np.zeros(2)  # Σ rolling², Σ lateral² slip since reset (see _readout)
+        # the kernels' arguments after P(γ), bound once (qpos / qvel are views of MuJoCo's arrays, like _warnings)
+        qpos, qvel, fq, fv = self.data.qpos, self.data.qvel, idx.free_q, idx.free_v
+        self._velocity_args = (qpos, qvel, fq, fv, self._v_idx, self._v_sub)
+        self._readout_args = (qpos, qvel, fq, fv, self._q_idx, self._v_idx, self._wheel_q_idx, self._wheel_geom,
+                              self._wheel_int, self._q_buf, self._v_buf, self._angles_buf, self._slip)
         self._zero_p = np.zeros(p)
         self._neg_tau_max = -self.tau_max
 
@@ -123,6 +151,9 @@ class MujocoPlant:
         self._state0 = np.empty(self._state_size)
         mujoco.mj_getState(self.model, self.data, self._state0, mujoco.mjtState.mjSTATE_INTEGRATION)
         self.reset()
+        # compile (or load from numba's cache) the per-physics-step kernels now rather than in a step (τ_d's also
+        # with the disturbance off: the sim node can switch it on while running)
+        Disturbance(True, 0.0, 0.0, 0.0).fill(0.0, self._velocity()[1], self._d_buf)
 
     # -- start-up -----------------------------------------------------------------------------------
     def _settle(self) -> None:
@@ -181,7 +212,8 @@ class MujocoPlant:
         self._k = 0
         self.t = 0.0
         self._phi = float(self.q0[2] if q is None else q[2])
-        self._lat_sq, self._lat_n, self._roll_sq, self._roll_n = 0.0, 0, 0.0, 0
+        self._slip[:] = 0.0
+        self._lat_n, self._roll_n = 0, 0
         self._readout()
 
     def _write_rolling_velocity(self, q: np.ndarray, v: np.ndarray) -> None:
@@ -208,13 +240,17 @@ class MujocoPlant:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != self.tau_max.shape or not math.isfinite(sum(tau.tolist())):
             tau = self._zero_p  # never integrate a non-finite effort
-        tau = np.minimum(np.maximum(tau, self._neg_tau_max), self.tau_max)
-        data.ctrl[:] = tau
+        ctrl = self._ctrl
+        np.minimum(np.maximum(tau, self._neg_tau_max, out=ctrl), self.tau_max, out=ctrl)  # saturated, into ctrl
+        applied = ctrl.copy()
         if self.disturbance.enabled:
-            k0, h, act_v, sq = self._k * self.n_sub, self.physics_dt, self._act_v, self._steer_q
+            k0, h = self._k * self.n_sub, self.physics_dt
+            # the first physics step starts from the state just read out (nothing moves qpos / qvel between steps)
+            maps, v = self._maps_now, self._v_buf
             for i in range(self.n_sub):  # τ_da(t, v) re-evaluated at every physics step
-                gamma = data.qpos[sq]
-                data.qfrc_applied[act_v] = self.disturbance_forces((k0 + i) * h, self._velocity(), gamma=gamma)  # (3)
+                if i:
+                    maps, v = self._velocity()
+                self._apply_disturbance((k0 + i) * h, v, maps)
                 mj.mj_step(model, data)
         else:
             mj.mj_step(model, data, self.n_sub)
@@ -223,46 +259,35 @@ class MujocoPlant:
         if any(self._warnings.tolist()):
             self._check_warnings(f"at t = {self.t:.4f} s")
         self._readout()
-        return tau
+        return applied
+
+    def _apply_disturbance(self, t: float, v: np.ndarray, maps) -> None:
+        """qfrc_applied on the actuated joints ← f_act = −B_a⁻¹(γ) τ_da(t, v) (3) (maps: _gamma_maps at γ)."""
+        d = self._d_buf
+        self.disturbance.fill(t, v, d)  # τ_da(t, v) (4)
+        if self._qfrc_act is not None:
+            np.dot(maps[2], d, out=self._qfrc_act)  # −B_a⁻¹'s rows in dof order: f_act straight into MuJoCo's
+        else:
+            self.data.qfrc_applied[self._act_v] = maps[1] @ d
 
     # -- read-out -----------------------------------------------------------------------------------
-    def _twist(self, qp: list[float], qv: list[float]):
-        """Chassis pose and body-frame twist from qpos / qvel (as float lists; not from MuJoCo's derived
-        quantities, which after mj_step still describe the previous state)."""
-        fq, fv = self._fq, self._fv
-        x, y, _, w, a, b, c = qp[fq:fq + 7]
-        vx, vy, vz, wx, wy, wz = qv[fv:fv + 6]
-        # R (body → world) from the unit quaternion (w, a, b, c)
-        r00, r01, r02 = 1 - 2 * (b * b + c * c), 2 * (a * b - w * c), 2 * (a * c + w * b)
-        r10, r11, r12 = 2 * (a * b + w * c), 1 - 2 * (a * a + c * c), 2 * (b * c - w * a)
-        r20, r21, r22 = 2 * (a * c - w * b), 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)
-        u = (r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r02 * vx + r12 * vy + r22 * vz)
-        # Z-Y-X Euler yaw and its exact rate: φ̇ = (ω_y sin r + ω_z cos r) / cos θ
-        phi_dot = (wy * r21 + wz * r22) / (r21 * r21 + r22 * r22)
-        return x, y, math.atan2(r10, r00), u, (wx, wy, wz), phi_dot
+    def _maps_at_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """_gamma_maps at the current state's γ."""
+        if self._maps_const is not None:
+            return self._maps_const
+        return self._gamma_maps(self.data.qpos[self._steer_q].tolist())
 
-    def _velocity(self) -> np.ndarray:
-        """v = [η, γ̇, q̇_r] only (the lean part of the read-out, for the disturbance at every physics step)."""
-        fq, fv = self._fq, self._fv
-        qp = self.data.qpos
-        w, a, b, c = qp[fq + 3:fq + 7].tolist()
-        qv = self.data.qvel.tolist()
-        vx, vy, vz, _, wy, wz = qv[fv:fv + 6]
-        r21, r22 = 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)
-        u = ((1 - 2 * (b * b + c * c)) * vx + 2 * (a * b + w * c) * vy + 2 * (a * c - w * b) * vz,
-             2 * (a * b - w * c) * vx + (1 - 2 * (a * a + c * c)) * vy + r21 * vz)
-        phi_dot = (wy * r21 + wz * r22) / (r21 * r21 + r22 * r22)
-        gamma = qp[self._steer_q].tolist()
-        return np.array(self._eta(gamma, u, phi_dot) + [qv[j] for j in self._steer_v] + [qv[j] for j in self._arm_v])
+    def _velocity(self) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """(maps at γ, v = [η, γ̇, q̇_r]) of the current state: the lean part of the read-out, for τ_da at a
+        physics step (v is a scratch array, overwritten at the next call)."""
+        maps = self._maps_at_state()
+        _velocity_into(maps[0], *self._velocity_args)
+        return maps, self._v_sub
 
-    def _eta(self, gamma, u, phi_dot) -> list[float]:
-        """η = P(γ) [u_x, u_y, φ̇] (the no-slip least-squares projection, see TwistProjection)."""
-        rows = self._gamma_maps(gamma)[0]
-        return [r[0] * u[0] + r[1] * u[1] + r[2] * phi_dot for r in rows]
-
-    def _gamma_maps(self, gamma) -> tuple[list[list[float]], np.ndarray]:
-        """(P(γ) as nested lists, −B_a⁻¹(γ)) at the steering angles γ (None or any for s = 0); the last γ's
-        pair is cached, so the read-out and the next physics step's disturbance share one evaluation."""
+    def _gamma_maps(self, gamma) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(P(γ), −B_a⁻¹(γ), and the latter's rows in qvel order of the actuated dofs) at the steering angles γ
+        (None or any for s = 0); the last γ's maps are cached, so the read-out and the next physics step's
+        disturbance share one evaluation."""
         if self._maps_const is not None:
             return self._maps_const
         key = tuple(float(g) for g in gamma)
@@ -275,7 +300,7 @@ class MujocoPlant:
             except np.linalg.LinAlgError as err:
                 raise PlantError(f"mujoco plant: B_a(γ) is singular at γ = {list(key)} (t = {self.t:.4f} s); "
                                  f"the disturbance cannot be mapped to the actuators") from err
-            self._maps_key, self._maps = key, (rows, F)
+            self._maps_key, self._maps = key, (np.array(rows), F, F[self._act_order])
         return self._maps
 
     def _B_a_of(self, gamma: np.ndarray, Q: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -290,33 +315,19 @@ class MujocoPlant:
         return B_a
 
     def _readout(self) -> None:
-        """Update q, v, wheel_angles and the slip statistics from the MuJoCo state."""
-        qp, qv = self.data.qpos.tolist(), self.data.qvel.tolist()
-        x, y, yaw, u, w, phi_dot = self._twist(qp, qv)
-        phi = yaw + _TWO_PI * round((self._phi - yaw) / _TWO_PI)  # continuous heading
-        self._phi = phi
-        gamma = [qp[i] for i in self._steer_q]
-        q = [x, y, phi] + gamma + [qp[i] for i in self._arm_q]
-        v = (self._eta(gamma, u, phi_dot) + [qv[i] for i in self._steer_v]
-             + [qv[i] for i in self._arm_v])
-        if not math.isfinite(sum(q) + sum(v)):  # any NaN or ±inf makes the sum non-finite
+        """Update q, v, wheel_angles and the slip statistics from the MuJoCo state (see _readout_into)."""
+        maps = self._maps_now = self._maps_at_state()
+        q, v = self._q_buf, self._v_buf
+        total, yaw = _readout_into(maps[0], *self._readout_args)
+        if not math.isfinite(total):  # any NaN or ±inf makes the sum of q and v non-finite
             raise PlantError(f"mujoco plant: the state became non-finite at t = {self.t:.4f} s "
-                             f"(q = {q}, v = {v})")
-        self.q, self.v = np.array(q), np.array(v)  # fresh arrays: callers may keep them
-        self.wheel_angles = np.array([qp[i] for i in self._wheel_q])
-        for ((cx, cy, cz), (fx, fy), k, r, omni), iv in zip(self._wheels, self._wheel_v):
-            if k >= 0:  # steered wheel: heading f(γ) = Rot(γ_k) f(0)
-                cg, sg = math.cos(gamma[k]), math.sin(gamma[k])
-                fx, fy = cg * fx - sg * fy, sg * fx + cg * fy
-            # wheel-centre velocity in the chassis frame, u + ω × c [m/s]
-            vcx, vcy = u[0] + w[1] * cz - w[2] * cy, u[1] + w[2] * cx - w[0] * cz
-            roll = fx * vcx + fy * vcy - r * qv[iv]  # contact point's velocity along f (rolling slip)
-            self._roll_sq += roll * roll
-            self._roll_n += 1
-            if not omni:  # across the wheel, n = ẑ × f (lateral slip; an omni wheel's rollers allow it)
-                lat = fx * vcy - fy * vcx
-                self._lat_sq += lat * lat
-                self._lat_n += 1
+                             f"(q = {q.tolist()}, v = {v.tolist()})")
+        phi = yaw + _TWO_PI * round((self._phi - yaw) / _TWO_PI)  # continuous heading
+        self._phi = q[2] = phi
+        self.q, self.v = q.copy(), v.copy()  # fresh arrays: callers may keep them (v_buf stays for τ_da)
+        self.wheel_angles = self._angles_buf.copy()
+        self._roll_n += self._n_wheels
+        self._lat_n += self._n_conventional
 
     def _check_warnings(self, when: str) -> None:
         """Any MuJoCo warning (bad qacc → MuJoCo silently resets the state, contact buffer full, …) is an
@@ -382,12 +393,12 @@ class MujocoPlant:
         """RMS [m/s] over the control steps since reset (and the start state) of the conventional wheels'
         centre velocity across the wheel (ẑ × heading), all such wheels together: 0 when the sliding
         constraints of (1)-(2) hold exactly. 0.0 for a type without conventional wheels ((3,0))."""
-        return math.sqrt(self._lat_sq / self._lat_n) if self._lat_n else 0.0
+        return math.sqrt(self._slip[1] / self._lat_n) if self._lat_n else 0.0
 
     def rolling_slip_rms(self) -> float:
         """RMS [m/s] over the control steps since reset of every wheel's (omni wheels included) contact-point
         velocity along its heading, fᵀ v_centre − r ψ̇: 0 when the rolling constraints hold exactly."""
-        return math.sqrt(self._roll_sq / self._roll_n) if self._roll_n else 0.0
+        return math.sqrt(self._slip[0] / self._roll_n) if self._roll_n else 0.0
 
     def extra_metrics(self) -> dict:
         """Plant-specific entries of metrics.json: ``lateral_slip_rms`` (conventional wheels, sideways) and
@@ -405,3 +416,79 @@ def _yaw_of(quat: np.ndarray) -> float:
     """Z-Y-X Euler yaw [rad] of a unit quaternion (w, x, y, z)."""
     w, a, b, c = (float(x) for x in quat)
     return math.atan2(2 * (a * b + w * c), 1 - 2 * (b * b + c * c))
+
+
+# -- read-out kernels (numba; every one they call lives in this file, see wmm_control.control.kernels) ----------
+@njit(cache=True)
+def _chassis_twist(qpos, qvel, fq, fv):
+    """(x, y, yaw, u_x, u_y, ω_x, ω_y, ω_z, φ̇) of the chassis from its free joint's qpos / qvel at addresses
+    fq / fv (not from MuJoCo's derived quantities, which after mj_step still describe the previous state):
+    u = Rᵀ ṗ the body-frame velocity of P_o, ω the body-frame angular velocity."""
+    x, y = qpos[fq], qpos[fq + 1]
+    w, a, b, c = qpos[fq + 3], qpos[fq + 4], qpos[fq + 5], qpos[fq + 6]
+    vx, vy, vz = qvel[fv], qvel[fv + 1], qvel[fv + 2]
+    wx, wy, wz = qvel[fv + 3], qvel[fv + 4], qvel[fv + 5]
+    # R (body → world) from the unit quaternion (w, a, b, c)
+    r00, r01 = 1 - 2 * (b * b + c * c), 2 * (a * b - w * c)
+    r10, r11 = 2 * (a * b + w * c), 1 - 2 * (a * a + c * c)
+    r20, r21, r22 = 2 * (a * c - w * b), 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)
+    ux, uy = r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz
+    # Z-Y-X Euler yaw and its exact rate: φ̇ = (ω_y sin r + ω_z cos r) / cos θ
+    phi_dot = (wy * r21 + wz * r22) / (r21 * r21 + r22 * r22)
+    return x, y, math.atan2(r10, r00), ux, uy, wx, wy, wz, phi_dot
+
+
+@njit(cache=True)
+def _velocity_into(P, qpos, qvel, fq, fv, v_idx, v):
+    """v ← [η, qvel[v_idx]] with η = P(γ) [u_x, u_y, φ̇], the no-slip least-squares projection onto the basis
+    A(γ) of (8) (TwistProjection): the part of the read-out τ_da needs at every physics step."""
+    _, _, _, ux, uy, _, _, _, phi_dot = _chassis_twist(qpos, qvel, fq, fv)
+    m = P.shape[0]
+    for i in range(m):
+        v[i] = P[i, 0] * ux + P[i, 1] * uy + P[i, 2] * phi_dot
+    for i in range(v_idx.size):
+        v[m + i] = qvel[v_idx[i]]
+
+
+@njit(cache=True)
+def _readout_into(P, qpos, qvel, fq, fv, q_idx, v_idx, wheel_q, wheel_geom, wheel_int, q, v, angles, slip):
+    """The read-out: q ← [x, y, yaw, qpos[q_idx]] (γ first, then q_r), v ← [η, qvel[v_idx]] (η = P(γ) ξ),
+    angles ← qpos[wheel_q], and slip += [Σ rolling², Σ lateral²] over the wheels; returns (Σq + Σv, yaw), the
+    sum for the finiteness test (the caller makes the heading continuous).
+
+    Wheel tables, one row per wheel: wheel_geom = [centre c (chassis frame), heading f at γ = 0, radius r],
+    wheel_int = [steering index k or -1, omni, qvel address of the spin joint]."""
+    x, y, yaw, ux, uy, wx, wy, wz, phi_dot = _chassis_twist(qpos, qvel, fq, fv)
+    q[0], q[1], q[2] = x, y, yaw
+    for i in range(q_idx.size):
+        q[3 + i] = qpos[q_idx[i]]
+    m = P.shape[0]
+    for i in range(m):  # η = P(γ) ξ, the projection onto the basis A(γ) of (8)
+        v[i] = P[i, 0] * ux + P[i, 1] * uy + P[i, 2] * phi_dot
+    for i in range(v_idx.size):
+        v[m + i] = qvel[v_idx[i]]
+    for j in range(wheel_q.size):
+        angles[j] = qpos[wheel_q[j]]
+    roll_sq, lat_sq = slip[0], slip[1]
+    for j in range(wheel_geom.shape[0]):  # the no-slip constraints of (1)-(2), wheel by wheel
+        cx, cy, cz = wheel_geom[j, 0], wheel_geom[j, 1], wheel_geom[j, 2]
+        fx, fy, r = wheel_geom[j, 3], wheel_geom[j, 4], wheel_geom[j, 5]
+        k = wheel_int[j, 0]
+        if k >= 0:  # steered wheel: heading f(γ) = Rot(γ_k) f(0)
+            g = q[3 + k]
+            cg, sg = math.cos(g), math.sin(g)
+            fx, fy = cg * fx - sg * fy, sg * fx + cg * fy
+        # wheel-centre velocity in the chassis frame, u + ω × c [m/s]
+        vcx, vcy = ux + wy * cz - wz * cy, uy + wz * cx - wx * cz
+        roll = fx * vcx + fy * vcy - r * qvel[wheel_int[j, 2]]  # contact point's velocity along f (rolling slip)
+        roll_sq += roll * roll
+        if wheel_int[j, 1] == 0:  # across the wheel, n = ẑ × f (lateral slip; an omni wheel's rollers allow it)
+            lat = fx * vcy - fy * vcx
+            lat_sq += lat * lat
+    slip[0], slip[1] = roll_sq, lat_sq
+    total = 0.0
+    for i in range(q.size):
+        total += q[i]
+    for i in range(v.size):
+        total += v[i]
+    return total, yaw

@@ -6,6 +6,8 @@ The circle: P_R,d(t) = c + r [cos(ω t + φ_0), sin(ω t + φ_0)], with exact �
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from wmm_control.errors import ConfigError
@@ -25,17 +27,22 @@ class CircleTrajectory:
         self.radius, self.omega, self.phase0 = float(radius), float(omega), float(phase0)
         self.targets = np.asarray(targets, dtype=float)
         self.p = 2 + self.targets.size
+        # sample()'s constants: the rows' fixed parts (copied per call) and the circle's amplitudes r ω, −r ω²
+        self._y0 = np.concatenate((self.center, self.targets))
+        self._zeros = np.zeros(self.p)
+        self._cx, self._cy = self.center.tolist()
+        r, w = self.radius, self.omega
+        self._rw, self._rww = r * w, -r * w * w
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """y_d(t), ẏ_d(t), ÿ_d(t)."""
+        """y_d(t), ẏ_d(t), ÿ_d(t) (fresh arrays: callers may keep them)."""
         th = self.omega * t + self.phase0
-        c, s = np.cos(th), np.sin(th)
-        r, w = self.radius, self.omega
-        y = np.concatenate((self.center + r * np.array([c, s]), self.targets))
-        yd = np.zeros(self.p)
-        ydd = np.zeros(self.p)
-        yd[0:2] = r * w * np.array([-s, c])
-        ydd[0:2] = -r * w * w * np.array([c, s])
+        c, s = math.cos(th), math.sin(th)
+        r, rw, rww = self.radius, self._rw, self._rww
+        y, yd, ydd = self._y0.copy(), self._zeros.copy(), self._zeros.copy()
+        y[0], y[1] = self._cx + r * c, self._cy + r * s  # P_R,d = c + r [cos θ, sin θ]
+        yd[0], yd[1] = rw * -s, rw * c  # r ω [−sin θ, cos θ]
+        ydd[0], ydd[1] = rww * c, rww * s  # −r ω² [cos θ, sin θ]
         return y, yd, ydd
 
     def sample_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -13,3 +13,18 @@ import os
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+
+
+import pytest  # noqa: E402 - after the environment above
+
+
+@pytest.fixture
+def context():
+    """A private rclpy context for one test (initialised, shut down after it)."""
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import rclpy
 from nav_msgs.msg import Odometry
-from rclpy.context import Context
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -79,14 +78,6 @@ class ScriptedSim:
         self.executor.shutdown()
         for n in (self.node, self.controller, self.reference):
             n.destroy_node()
-
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def bad_odom(t_ns, **fields):

@@ -15,7 +15,6 @@ import pytest
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.clock import Clock, ClockType
-from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
@@ -31,14 +30,6 @@ from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, drain
 pytestmark = pytest.mark.timeout(60)
 
 TOPIC = "/wmm_test_spin/hot"
-
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def _wait_matched(executor, pub, sub, timeout=10.0):
@@ -213,4 +204,20 @@ def test_state_clock_sets_the_node_clock_from_state_stamps_at_a_bounded_rate(con
         fast.on_state(0)  # a reset goes back
         assert node.get_clock().now().nanoseconds == 0
     finally:
+        node.destroy_node()
+
+
+def test_hot_loop_timeout_shorter_than_a_slice_does_not_spin(context):
+    """A timeout that ends before the next executor slice returns on time, after a few waits only."""
+    node = rclpy.create_node("hot_loop_short", context=context)
+    sub = node.create_subscription(Int64, TOPIC + "_short", lambda m: None, 10, callback_group=HotCallbackGroup())
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        loop = HotLoop(executor, [sub], slice_s=10.0)
+        t0 = time.monotonic()
+        assert loop.spin_until(Future(), timeout_s=0.05) is False
+        assert time.monotonic() - t0 < 1.0 and loop.waits <= 3 and loop.slices == 1
+    finally:
+        executor.shutdown()
         node.destroy_node()

@@ -9,9 +9,10 @@ tick) and /diagnostics (about 1 Hz: loop period and compute time, rejected messa
   was malformed / non-finite. A state the preview window does not cover yet waits for the next window
   (counted as ``reference_wait``; the reference publishes far enough ahead that this should not happen
   once the first window is in: waiting for that one is ``reference_first_wait``).
-- ``mode: realtime``: a timer at ``rate_hz`` on the node clock (sim time, ticked straight from /clock:
-  :class:`~wmm_control.nodes.slow_clock.SimTimeTimer`) runs the law with the latest state; zero effort when
-  that state is older than ``state_timeout`` (``stale``), invalid, or not covered by the window.
+- ``mode: realtime``: a timer at ``rate_hz`` on the node clock (sim time:
+  :class:`~wmm_control.nodes.slow_clock.SimTimeTimer`, ticked as soon as the state of its tick time arrives,
+  or by the next /clock when none does) runs the law with the latest state; zero effort when that state is
+  older than ``state_timeout`` (``stale``), invalid, or not covered by the window.
 - Sim time going backwards (the sim was reset) resets the adaptive state.
 - ``ros2 param set``: the complete new parameter set is validated first (types and ranges, then the law's
   own ``configure`` on a copy of the controller: lengths, signs, SPR (48); then (17) for the current

@@ -176,9 +176,9 @@ class HotLoop:
                         raise ExternalShutdownException() from None
                     self.slices += 1
                     next_slice = clock() + self.slice_ns
-                    if end is not None and now >= end:
-                        break
                     continue
+                if end is not None and now >= end:
+                    break
                 if took or future.done():
                     continue
                 wait_set.clear_entities()

@@ -34,12 +34,10 @@ def _echo(kind: str) -> int:
     """Child: answer every ping with a pong (the same bytes) until SIGINT / SIGTERM."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.task import Future
     from std_msgs.msg import Float64MultiArray
 
     from wmm_control.nodes import qos
-
-    from rclpy.task import Future
-
     from wmm_control.nodes.spin import HotCallbackGroup, HotLoop
 
     rclpy.init()

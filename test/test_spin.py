@@ -93,12 +93,17 @@ def test_hot_loop_delivers_in_order_and_serves_the_rest(context):
         peer.destroy_node()
 
 
-def test_hot_loop_timeout_and_shutdown(context):
-    node = rclpy.create_node("hot_loop_stop", context=context)
-    sub = node.create_subscription(Int64, TOPIC + "_idle", lambda m: None, 10, callback_group=HotCallbackGroup())
+def _idle_loop(context, name: str, slice_s: float):
+    """A node with one hot subscription nobody publishes to, its executor and a HotLoop over it."""
+    node = rclpy.create_node(name, context=context)
+    sub = node.create_subscription(Int64, f"{TOPIC}_{name}", lambda m: None, 10, callback_group=HotCallbackGroup())
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    loop = HotLoop(executor, [sub], slice_s=0.01)
+    return node, executor, HotLoop(executor, [sub], slice_s=slice_s)
+
+
+def test_hot_loop_timeout_and_shutdown(context):
+    node, executor, loop = _idle_loop(context, "hot_loop_stop", 0.01)
     t0 = time.monotonic()
     assert loop.spin_until(Future(), timeout_s=0.2) is False
     assert 0.15 < time.monotonic() - t0 < 2.0
@@ -209,12 +214,8 @@ def test_state_clock_sets_the_node_clock_from_state_stamps_at_a_bounded_rate(con
 
 def test_hot_loop_timeout_shorter_than_a_slice_does_not_spin(context):
     """A timeout that ends before the next executor slice returns on time, after a few waits only."""
-    node = rclpy.create_node("hot_loop_short", context=context)
-    sub = node.create_subscription(Int64, TOPIC + "_short", lambda m: None, 10, callback_group=HotCallbackGroup())
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    node, executor, loop = _idle_loop(context, "hot_loop_short", 10.0)
     try:
-        loop = HotLoop(executor, [sub], slice_s=10.0)
         t0 = time.monotonic()
         assert loop.spin_until(Future(), timeout_s=0.05) is False
         assert time.monotonic() - t0 < 1.0 and loop.waits <= 3 and loop.slices == 1

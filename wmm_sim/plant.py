@@ -443,6 +443,12 @@ def _velocity_into(P, qpos, qvel, fq, fv, v_idx, v):
     """v ← [η, qvel[v_idx]] with η = P(γ) [u_x, u_y, φ̇], the no-slip least-squares projection onto the basis
     A(γ) of (8) (TwistProjection): the part of the read-out τ_da needs at every physics step."""
     _, _, _, ux, uy, _, _, _, phi_dot = _chassis_twist(qpos, qvel, fq, fv)
+    _v_into(P, ux, uy, phi_dot, qvel, v_idx, v)
+
+
+@njit(cache=True)
+def _v_into(P, ux, uy, phi_dot, qvel, v_idx, v):
+    """v ← [η, qvel[v_idx]], η = P(γ) [u_x, u_y, φ̇] (the projection onto the basis A(γ) of (8))."""
     m = P.shape[0]
     for i in range(m):
         v[i] = P[i, 0] * ux + P[i, 1] * uy + P[i, 2] * phi_dot
@@ -462,11 +468,7 @@ def _readout_into(P, qpos, qvel, fq, fv, q_idx, v_idx, wheel_q, wheel_geom, whee
     q[0], q[1], q[2] = x, y, yaw
     for i in range(q_idx.size):
         q[3 + i] = qpos[q_idx[i]]
-    m = P.shape[0]
-    for i in range(m):  # η = P(γ) ξ, the projection onto the basis A(γ) of (8)
-        v[i] = P[i, 0] * ux + P[i, 1] * uy + P[i, 2] * phi_dot
-    for i in range(v_idx.size):
-        v[m + i] = qvel[v_idx[i]]
+    _v_into(P, ux, uy, phi_dot, qvel, v_idx, v)
     for j in range(wheel_q.size):
         angles[j] = qpos[wheel_q[j]]
     roll_sq, lat_sq = slip[0], slip[1]

@@ -30,12 +30,9 @@ from setuptools import find_packages, setup
 PACKAGE_NAME = "wmm_control"
 
 # The executables `ros2 run wmm_control <exe>` can start; scripts/<exe> calls the same main().
-NODE_ENTRY_POINTS = {
-    "sim_node": "wmm_sim.nodes.sim_node:main",
-    "controller_node": "wmm_control.nodes.controller_node:main",
-    "reference_node": "wmm_control.nodes.reference_node:main",
-    "recorder_node": "wmm_sim.nodes.recorder_node:main",
-}
+# Each goes through wmm_control.nodes.entry, which installs the exit handlers before the heavy imports.
+NODE_ENTRY_POINTS = {exe: f"wmm_control.nodes.entry:{exe}"
+                     for exe in ("sim_node", "controller_node", "reference_node", "recorder_node")}
 
 
 def files(pattern):

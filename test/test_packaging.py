@@ -76,7 +76,7 @@ def test_install_ament_layout_script(tmp_path):
 def test_pip_install_prefix(tmp_path):
     """`pip install --prefix P .` installs the ament layout, the console scripts and the models.
 
-    Also checks that each scripts/<exe> calls the same main() as the console script of that name,
+    Also checks that each scripts/<exe> calls the same entry point as the console script of that name,
     and that setup.py and package.xml agree on the version. pip builds in the source tree
     (build/, *.egg-info), so it runs on a copy, not on the work tree others are using.
     Without --ignore-installed, pip would uninstall the running environment's own (editable)
@@ -107,8 +107,8 @@ def test_pip_install_prefix(tmp_path):
     entry_points.read(dist_info / "entry_points.txt")
     for exe in EXECUTABLES:
         module, _, function = entry_points["console_scripts"][exe].partition(":")
-        assert function == "main"
-        assert f"from {module} import main\n" in (REPO / "scripts" / exe).read_text()
+        assert function == exe
+        assert f"from {module} import {function}\n" in (REPO / "scripts" / exe).read_text()
     metadata = (dist_info / "METADATA").read_text()
     version = ET.parse(REPO / "package.xml").getroot().findtext("version")
     assert f"\nVersion: {version}\n" in metadata

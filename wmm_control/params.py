@@ -98,6 +98,8 @@ CONTROLLER = [
     _p("state_timeout", FLOAT, 0.1, "state older than this [s, sim time] is stale: zero effort, reported", 0.0, INF),
     _p("mode", STR, "lockstep", "lockstep: one tick per published state; realtime: a timer at rate_hz on sim time "
        "with the latest state (must match the sim's mode)", choices=("lockstep", "realtime"), live=False),
+    _p("command_array", BOOL, False, "also publish each command as std_msgs/Float64MultiArray on "
+       "wmm_controller/commands (for ros2_control-style consumers; the sim uses it in realtime only)", live=False),
 ]
 
 SIM = [
@@ -123,6 +125,10 @@ SIM = [
     _p("wait_for_subscribers", STRS, [], "lockstep: also wait until these nodes (e.g. wmm_recorder) subscribe to "
        "every stream before the first step", live=False),
     _p("actuators", STRS, [], "actuator order of the command vector (empty = the robot file's)", live=False),
+    _p("wait_for_controller", BOOL, True, "realtime: start stepping only once a controller answered the state of "
+       "t = 0 (false: start at once, e.g. to drive the sim by hand on wmm_controller/commands)", live=False),
+    _p("reoffer_period", FLOAT, 0.5, "lockstep: publish the pending state again after this long without its "
+       "answer [s, wall] (a restarted controller picks the run up)", 0.01, 60.0, live=False),
 ]
 
 REFERENCE = [

@@ -5,13 +5,15 @@ keeps only ``depth`` unacknowledged samples, so the recorded streams are publish
 (docs/ros_interface.md: with 10, a recorder descheduled for 0.5 s lost ~160 samples per topic).
 """
 
-__all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "INTERNALS", "DIAGNOSTICS", "RECORDED_DEPTH"]
+__all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
+           "RECORDED_DEPTH"]
 
 CLOCK = "/clock"
 JOINT_STATES = "/joint_states"
 ODOM = "/odom"
 REFERENCE = "/reference"
-COMMANDS = "/wmm_controller/commands"
+COMMANDS = "/wmm_controller/commands"  # Float64MultiArray: realtime input of the sim (manual, ros2_control-style)
+JOINT_COMMANDS = "/wmm_controller/joint_commands"  # stamped JointState: the controller's command (protocol v2)
 INTERNALS = "/wmm_controller/internals"
 DIAGNOSTICS = "/diagnostics"
 RECORDED_DEPTH = 1000

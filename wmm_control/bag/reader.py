@@ -30,7 +30,7 @@ from rosbags.rosbag2.errors import ReaderError
 
 from wmm_control.bag import cdr
 from wmm_control.bag.errors import BagError
-from wmm_control.bag.topics import COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_STATES, ODOM
+from wmm_control.bag.topics import COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM
 from wmm_control.bag.writer import jazzy_typestore
 from wmm_control.errors import WmmError
 from wmm_control.params import SCHEMAS
@@ -173,8 +173,12 @@ def _read_states(reader: Reader) -> dict:
     for _, _, raw in _messages(reader, ODOM):
         t_ns, pose, twist = cdr.odometry(raw)
         odom[t_ns] = (pose.copy(), twist.copy())
-    n_cmd = sum(1 for _ in _messages(reader, COMMANDS))
-    return {"js": js, "odom": odom, "js_names": list(names or ()), "n_commands": n_cmd}
+    # stamped commands (protocol v2): one per answered state (a re-answer of a re-offer repeats a stamp);
+    # bags from before it have the Float64MultiArray commands only
+    answered = {cdr.joint_state(raw, cache)[0] for _, _, raw in _messages(reader, JOINT_COMMANDS)}
+    n_cmd = len(answered) if answered else sum(1 for _ in _messages(reader, COMMANDS))
+    return {"js": js, "odom": odom, "js_names": list(names or ()), "n_commands": n_cmd,
+            "command_topic": JOINT_COMMANDS if answered else COMMANDS}
 
 
 def _read_extra_metrics(reader: Reader) -> dict:
@@ -229,7 +233,7 @@ def _build_timeseries(run: BagRun, internals, states) -> None:
     ts["tau"] = _applied_torque(run, stamps, dt_ns, tau_ctl, actuators, states, desc, sim)
     ts["q"], ts["v"] = _state(run, stamps, states, desc)
     if states["n_commands"] < N:
-        run.notes.append(f"{COMMANDS}: {states['n_commands']} commands for {N} ticks")
+        run.notes.append(f"{states['command_topic']}: {states['n_commands']} commands for {N} ticks")
 
 
 def _description(sim: dict):

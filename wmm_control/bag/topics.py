@@ -13,11 +13,12 @@ from dataclasses import dataclass
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_STATES, ODOM, RECORDED_DEPTH,
-                                REFERENCE)
+from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM,
+                                RECORDED_DEPTH, REFERENCE)
 
 __all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "CLOCK", "JOINT_STATES", "ODOM",
-           "REFERENCE", "COMMANDS", "INTERNALS", "DIAGNOSTICS", "contract_qos", "clock_ns", "header_stamp_ns"]
+           "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS", "contract_qos", "clock_ns",
+           "header_stamp_ns", "valid_clock_ns", "valid_header_stamp_ns"]
 
 
 _DEFAULT_TIME = QosTime(0, 0)  # rmw's "unspecified": the DDS default (infinite deadline, lifespan, lease)
@@ -46,10 +47,11 @@ def contract_qos(*, depth: int = 10, transient_local: bool = False) -> Qos:
 
 
 STACK_TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
-    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", depth=RECORDED_DEPTH),
+    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", depth=RECORDED_DEPTH, transient_local=True),
     TopicSpec(JOINT_STATES, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
     TopicSpec(ODOM, "nav_msgs/msg/Odometry", depth=RECORDED_DEPTH),
     TopicSpec(REFERENCE, "trajectory_msgs/msg/JointTrajectory", depth=1, transient_local=True),
+    TopicSpec(JOINT_COMMANDS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
     TopicSpec(COMMANDS, "std_msgs/msg/Float64MultiArray", depth=RECORDED_DEPTH),
     TopicSpec(INTERNALS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
     TopicSpec(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"),
@@ -63,7 +65,7 @@ DEFAULT_TOPICS: dict[str, TopicSpec] = {
 }
 
 # The streams of the closed loop: the recorder is "ready" when it is matched to a publisher on each.
-READY_TOPICS = (JOINT_STATES, ODOM, REFERENCE, COMMANDS, INTERNALS)
+READY_TOPICS = (JOINT_STATES, ODOM, REFERENCE, JOINT_COMMANDS, INTERNALS)
 
 _CLOCK = struct.Struct("<iI")
 _CLOCK_BE = struct.Struct(">iI")
@@ -81,3 +83,21 @@ def clock_ns(data: bytes | memoryview) -> int:
 
 
 header_stamp_ns = clock_ns
+
+
+def valid_clock_ns(data: bytes | memoryview) -> int | None:
+    """:func:`clock_ns` of a serialized Clock that is exactly a valid sim time, else None (never raises)."""
+    if len(data) != 12:
+        return None
+    return valid_header_stamp_ns(data)
+
+
+def valid_header_stamp_ns(data: bytes | memoryview) -> int | None:
+    """The header stamp [ns] of a serialized message starting with a std_msgs/Header, None when it is no time
+    (sec < 0, nanosec >= 1e9) or the bytes are too short (never raises)."""
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    sec, nsec = (_CLOCK if data[1] & 1 else _CLOCK_BE).unpack_from(data, 4)
+    if sec < 0 or nsec >= 1_000_000_000:
+        return None
+    return sec * 1_000_000_000 + nsec

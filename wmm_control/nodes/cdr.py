@@ -18,14 +18,24 @@ import struct
 
 import numpy as np
 
-__all__ = ["CdrError", "read_odometry", "read_joint_state", "read_float64_array", "JointStateReader", "decode_names",
-           "JointStateWriter", "Float64ArrayWriter", "StateWriter"]
+__all__ = ["CdrError", "StampError", "read_odometry", "read_joint_state", "read_joint_command", "read_float64_array",
+           "JointStateReader", "decode_names", "JointStateWriter", "Float64ArrayWriter", "StateWriter"]
 
 _HEAD = 4  # encapsulation header
 
 
 class CdrError(ValueError):
     """The bytes are not a well-formed message of the expected type."""
+
+
+class StampError(CdrError):
+    """A well-formed message whose header stamp is no time: sec < 0 or nanosec >= 1e9."""
+
+
+def _stamp_ns(sec: int, nsec: int) -> int:
+    if sec < 0 or nsec >= 1_000_000_000:
+        raise StampError(f"bad stamp (sec {sec}, nanosec {nsec})")
+    return sec * 1_000_000_000 + nsec
 
 
 def _align(off: int, n: int) -> int:
@@ -59,15 +69,19 @@ def read_odometry(buf) -> tuple[int, tuple[float, ...]]:
         vx, vy, _, _, _, wz = struct.unpack_from(e + "6d", buf, off + 8 * (7 + 36))
     except struct.error as err:
         raise CdrError(f"truncated Odometry ({err})") from err
-    return sec * 1_000_000_000 + nsec, (x, y, qx, qy, qz, qw, vx, vy, wz)
+    return _stamp_ns(sec, nsec), (x, y, qx, qy, qz, qw, vx, vy, wz)
 
 
-def _parse_joint_state(buf) -> tuple[int, int, int, int, tuple[int, int], tuple[int, int], str]:
-    """(stamp [ns], name list start, end, name count, (offset, length) of position and of velocity, endianness)."""
+def _parse_joint_state(buf) -> tuple[int, int, int, int, tuple[int, int], tuple[int, int], str, tuple[int, int],
+                                     tuple[int, int]]:
+    """(stamp [ns], name list start, end, name count, (offset, length) of position and of velocity, endianness,
+    (offset, length) of effort, (start, end) of the header's frame_id bytes)."""
     try:
         e = _endian(buf)
         sec, nsec = struct.unpack_from(e + "iI", buf, _HEAD)
+        frame0 = _HEAD + 8 + 4
         off = _skip_string(buf, _HEAD + 8, e)  # header.frame_id
+        frame = (frame0, max(off - 1, frame0))  # without the NUL
         names_start = off = _align(off, 4)
         (count,) = struct.unpack_from(e + "I", buf, off)
         off += 4
@@ -75,11 +89,11 @@ def _parse_joint_state(buf) -> tuple[int, int, int, int, tuple[int, int], tuple[
             off = _skip_string(buf, off, e)
         names_end = off
         offsets = []
-        for _ in range(2):  # position, velocity
+        for _ in range(3):  # position, velocity, effort
             off = _align(off, 4)
             (n,) = struct.unpack_from(e + "I", buf, off)
             if n not in (count, 0):
-                raise CdrError("position / velocity must have one entry per name (or none)")
+                raise CdrError("position / velocity / effort must have one entry per name (or none)")
             off += 4
             if n:
                 off = _align(off, 8)
@@ -89,7 +103,7 @@ def _parse_joint_state(buf) -> tuple[int, int, int, int, tuple[int, int], tuple[
             off += 8 * n
     except struct.error as err:
         raise CdrError(f"truncated JointState ({err})") from err
-    return sec * 1_000_000_000 + nsec, names_start, names_end, count, offsets[0], offsets[1], e
+    return (_stamp_ns(sec, nsec), names_start, names_end, count, offsets[0], offsets[1], e, offsets[2], frame)
 
 
 def read_joint_state(buf) -> tuple[int, bytes, int, np.ndarray, np.ndarray]:
@@ -98,9 +112,25 @@ def read_joint_state(buf) -> tuple[int, bytes, int, np.ndarray, np.ndarray]:
     Position and velocity have one entry per name or none (CdrError otherwise); they are read-only views
     into ``buf``.
     """
-    t_ns, n0, n1, count, (p_off, p_n), (v_off, v_n), e = _parse_joint_state(buf)
+    t_ns, n0, n1, count, (p_off, p_n), (v_off, v_n), e, _, _ = _parse_joint_state(buf)
     return (t_ns, bytes(buf[n0:n1]), count, np.frombuffer(buf, dtype=e + "f8", count=p_n, offset=p_off),
             np.frombuffer(buf, dtype=e + "f8", count=v_n, offset=v_off))
+
+
+def read_joint_command(buf) -> tuple[int, str, list[str], np.ndarray]:
+    """(stamp [ns], header.frame_id, names, effort) of a serialized sensor_msgs/JointState used as a command
+    (effort one entry per name; CdrError otherwise, StampError for a stamp that is no time)."""
+    t_ns, n0, n1, count, _, _, e, (f_off, f_n), (fr0, fr1) = _parse_joint_state(buf)
+    if f_n != count:
+        raise CdrError(f"effort must have one entry per name ({count}), got {f_n}")
+    if e != "<":
+        raise CdrError("big-endian JointState is not supported")
+    try:
+        frame_id = bytes(buf[fr0:fr1]).decode()
+        names = decode_names(bytes(buf[n0:n1]))
+    except (struct.error, UnicodeDecodeError) as err:
+        raise CdrError(f"bad string ({err})") from err
+    return t_ns, frame_id, names, np.frombuffer(buf, dtype="<f8", count=f_n, offset=f_off)
 
 
 def read_float64_array(buf) -> np.ndarray:
@@ -141,9 +171,9 @@ class JointStateReader:
         """(stamp [ns], position, velocity, whether the name list changed); ``names`` is the name list."""
         if len(buf) == self._size and buf[12:self._names_end] == self._key:
             sec, nsec = struct.unpack_from("<iI", buf, _HEAD)
-            return (sec * 1_000_000_000 + nsec, self._pos_fmt.unpack_from(buf, self._pos_off),
+            return (_stamp_ns(sec, nsec), self._pos_fmt.unpack_from(buf, self._pos_off),
                     self._vel_fmt.unpack_from(buf, self._vel_off), False)
-        t_ns, n0, n1, count, (p_off, p_n), (v_off, v_n), e = _parse_joint_state(buf)
+        t_ns, n0, n1, count, (p_off, p_n), (v_off, v_n), e, _, _ = _parse_joint_state(buf)
         if e != "<":
             raise CdrError("big-endian JointState is not supported")
         try:
@@ -188,10 +218,12 @@ class _Writer:
         self.buf += bytes(8)
         return off
 
-    def string(self, s: str) -> None:
+    def string(self, s: str) -> int:
         raw = s.encode() + b"\x00"
         self.u32(len(raw))
+        off = len(self.buf)
         self.buf += raw
+        return off
 
     def doubles(self, n: int) -> int:
         self.pad(8)
@@ -211,7 +243,7 @@ class JointStateWriter:
     def __init__(self, names: list[str], sizes: tuple[int, int, int], frame_id: str = ""):
         w = _Writer()
         self._stamp = w.stamp()
-        w.string(frame_id)
+        self._frame = (w.string(frame_id), len(frame_id.encode()))
         w.u32(len(names))
         for nm in names:
             w.string(nm)
@@ -223,6 +255,13 @@ class JointStateWriter:
     def set_stamp(self, t_ns: int) -> None:
         """Stamp the message with t [ns]."""
         struct.pack_into("<iI", self.data, self._stamp, *divmod(int(t_ns), 1_000_000_000))
+
+    def set_frame_id(self, text: bytes) -> None:
+        """Overwrite header.frame_id in place with ``text`` of the length it was built with."""
+        off, n = self._frame
+        if len(text) != n:
+            raise ValueError(f"frame_id: expected {n} bytes, got {len(text)}")
+        self.data[off:off + n] = text
 
 
 class Float64ArrayWriter:

@@ -66,9 +66,10 @@ class Counters(dict):
     """Counts by reason (rejected messages, events); ``counters.add('odom_nonfinite')``."""
 
     def add(self, reason: str) -> int:
-        """Count one more; returns the new count."""
-        self[reason] = self.get(reason, 0) + 1
-        return self[reason]
+        """Count one more; returns the new count (a :class:`~wmm_control.protocol.Reason` counts under its value)."""
+        key = str(reason)
+        self[key] = self.get(key, 0) + 1
+        return self[key]
 
     def items_as(self, prefix: str) -> list[tuple[str, str]]:
         """(prefix/reason, count) pairs, sorted."""

@@ -10,8 +10,12 @@ Layouts (standard messages only):
   linear.x = v for (2,0), linear.y = the lateral speed for (3,0)), angular.z = φ̇ = b(γ)ᵀη (8).
   The controller recovers η = [Q; bᵀ]⁺ [u_x, u_y, φ̇] (exact where [Q; bᵀ] has full column rank) and
   unwraps φ continuously (no jump at ±π).
+- joint commands (sensor_msgs/JointState, the controller's command, protocol v2): header.stamp = the stamp of
+  the state answered, header.frame_id = the echo (the publication sequence number of that state's
+  /joint_states message, 20 decimal digits), name = the actuators (parameter ``actuators``), effort = τ_a,
+  position and velocity empty.
 - commands (std_msgs/Float64MultiArray): layout.dim[0] = ("actuators", p, p), data = τ_a in the order of
-  the parameter ``actuators``.
+  the parameter ``actuators`` (realtime input of the sim; optional output of the controller).
 - internals (sensor_msgs/JointState): name[i] = signal, position[i] = value (see :data:`internal_names`).
 - /reference (trajectory_msgs/JointTrajectory): joint_names = output names; header.stamp = window start;
   points carry positions / velocities / accelerations = y_d, ẏ_d, ÿ_d and time_from_start.
@@ -32,13 +36,14 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wmm_control.errors import ConfigError
 from wmm_control.model.description import RobotDescription
-from wmm_control.nodes.cdr import (CdrError, Float64ArrayWriter, JointStateReader, JointStateWriter, StateWriter,
-                                   read_float64_array, read_odometry)
+from wmm_control.nodes.cdr import (CdrError, Float64ArrayWriter, JointStateReader, JointStateWriter, StampError,
+                                   StateWriter, read_float64_array, read_joint_command, read_odometry)
 from wmm_control.nodes.preview import PreviewWindow
+from wmm_control.protocol import ECHO_WIDTH, Reason, echo_of, stamp_ok
 
 __all__ = ["NS", "stamp_ns", "set_stamp", "joint_names", "actuator_order", "StateEncoder", "StateDecoder",
-           "CommandEncoder", "CommandDecoder", "InternalsEncoder", "internal_names", "reference_message",
-           "read_reference"]
+           "CommandEncoder", "CommandDecoder", "JointCommandEncoder", "JointCommandDecoder", "InternalsEncoder",
+           "internal_names", "reference_message", "read_reference"]
 
 NS = 1_000_000_000
 _TWO_PI = 2.0 * math.pi
@@ -158,25 +163,28 @@ class StateDecoder:
         self.js_ok = False
         try:
             t_ns, pos, vel, renamed = self._js_reader.read(buf)
+        except StampError:
+            self.js_ns = None
+            return Reason.BAD_STAMP
         except CdrError:
             self.js_ns = None
-            return "joint_states_malformed"
+            return Reason.JOINT_STATES_MALFORMED
         self.js_ns = t_ns
         if renamed:
             names = self._js_reader.names
             if any(j not in names for j in self._needed):
                 self._index = None
-                return "joint_states_missing_joint"
+                return Reason.JOINT_STATES_MISSING_JOINT
             self._index = [names.index(j) for j in self._needed]
         elif self._index is None:
-            return "joint_states_missing_joint"
+            return Reason.JOINT_STATES_MISSING_JOINT
         if len(pos) != len(self._js_reader.names) or len(vel) != len(pos):
-            return "joint_states_malformed"
+            return Reason.JOINT_STATES_MALFORMED
         idx = self._index
         p_vals = [pos[i] for i in idx]
         v_vals = [vel[i] for i in idx]
         if not math.isfinite(sum(p_vals) + sum(v_vals)):
-            return "joint_states_nonfinite"
+            return Reason.JOINT_STATES_NONFINITE
         self._js_pos[:] = p_vals
         self._js_vel[:] = v_vals
         self.js_ok = True
@@ -187,18 +195,21 @@ class StateDecoder:
         self.odom_ok = False
         try:
             t_ns, vals = read_odometry(buf)
+        except StampError:
+            self.odom_ns = None
+            return Reason.BAD_STAMP
         except CdrError:
             self.odom_ns = None
-            return "odom_malformed"
+            return Reason.ODOM_MALFORMED
         if self.odom_ns is not None and t_ns < self.odom_ns:
             self._phi = None  # time went backwards (reset): restart the unwrapping
         self.odom_ns = t_ns
         if not math.isfinite(sum(vals)):
-            return "odom_nonfinite"
+            return Reason.ODOM_NONFINITE
         x, y, ox, oy, oz, ow, vx, vy, wz = vals
         norm2 = ox * ox + oy * oy + oz * oz + ow * ow
         if not 0.81 < norm2 < 1.21:
-            return "odom_bad_quaternion"
+            return Reason.ODOM_BAD_QUATERNION
         yaw = _yaw(ox, oy, oz, ow)
         if self._phi is None:
             phi = yaw
@@ -259,12 +270,65 @@ class CommandDecoder:
         try:
             vals = read_float64_array(buf)
         except CdrError:
-            return "command_malformed"
+            return Reason.COMMAND_MALFORMED
         if len(vals) != len(self.order):
-            return "command_wrong_length"
+            return Reason.COMMAND_WRONG_LENGTH
         if not math.isfinite(float(np.sum(vals))):
-            return "command_nonfinite"
+            return Reason.COMMAND_NONFINITE
         self.tau[self.order] = vals
+        return None
+
+
+class JointCommandEncoder:
+    """The controller's stamped command (serialized sensor_msgs/JointState, protocol v2): header.stamp = the
+    answered state's stamp, header.frame_id = the echo, name = the actuators, effort = τ_a."""
+
+    def __init__(self, order: np.ndarray, actuators: list[str]):
+        self.order = order
+        self._writer = JointStateWriter(list(actuators), (0, 0, len(order)), frame_id="0" * ECHO_WIDTH)
+        self.effort = self._writer.effort
+
+    def encode(self, t_ns: int, echo: int, tau_a: np.ndarray | None) -> bytes:
+        """τ_a (robot file order; None = zero effort) answering the state of t_ns, whose /joint_states message
+        had the sequence number ``echo``."""
+        w = self._writer
+        w.set_stamp(t_ns)
+        w.set_frame_id(b"%0*d" % (ECHO_WIDTH, max(int(echo), 0) % 10 ** ECHO_WIDTH))
+        if tau_a is None:
+            self.effort[:] = 0.0
+        else:
+            self.effort[:] = tau_a[self.order]
+        return bytes(w.data)
+
+
+class JointCommandDecoder:
+    """The sim's side of :class:`JointCommandEncoder`: ``decode`` fills ``tau`` (robot file order), ``stamp_ns``
+    and ``echo``, or returns the Reason the command is refused. Joints are matched by name (any order)."""
+
+    def __init__(self, actuators: list[str]):
+        self.actuators = list(actuators)  # robot file order
+        self._index = {name: i for i, name in enumerate(self.actuators)}
+        self.tau = np.zeros(len(self.actuators))
+        self.stamp_ns = 0
+        self.echo: int | None = None
+
+    def decode(self, buf: bytes) -> Reason | None:
+        """None when ``buf`` is a well-formed, finite command for exactly the sim's actuators."""
+        try:
+            t_ns, frame_id, names, effort = read_joint_command(buf)
+        except StampError:
+            return Reason.BAD_STAMP
+        except CdrError:
+            return Reason.COMMAND_MALFORMED
+        if len(names) != len(self.actuators):
+            return Reason.COMMAND_WRONG_LENGTH
+        if sorted(names) != sorted(self.actuators):
+            return Reason.COMMAND_WRONG_NAMES
+        if not math.isfinite(float(np.sum(effort))):
+            return Reason.COMMAND_NONFINITE
+        for name, value in zip(names, effort):
+            self.tau[self._index[name]] = value
+        self.stamp_ns, self.echo = t_ns, echo_of(frame_id)
         return None
 
 
@@ -326,25 +390,28 @@ def read_reference(msg: JointTrajectory, names: list[str]) -> tuple[PreviewWindo
     or (None, reason) when it is malformed or non-finite."""
     jn = list(msg.joint_names)
     if sorted(jn) != sorted(names) or len(jn) != len(names):
-        return None, "reference_wrong_names"
+        return None, Reason.REFERENCE_WRONG_NAMES
     perm = [jn.index(nm) for nm in names]
     pts = msg.points
     if not pts:
-        return None, "reference_empty"
+        return None, Reason.REFERENCE_EMPTY
     k = len(jn)
+    if not stamp_ok(msg.header.stamp.sec, msg.header.stamp.nanosec):
+        return None, Reason.BAD_STAMP
     start = stamp_ns(msg.header.stamp)
     t_ns, rows = [], ([], [], [])
     for pt in pts:
-        if len(pt.positions) != k or len(pt.velocities) != k or len(pt.accelerations) != k:
-            return None, "reference_malformed"
+        if len(pt.positions) != k or len(pt.velocities) != k or len(pt.accelerations) != k or \
+                not stamp_ok(pt.time_from_start.sec, pt.time_from_start.nanosec):
+            return None, Reason.REFERENCE_MALFORMED
         t_ns.append(start + pt.time_from_start.sec * NS + pt.time_from_start.nanosec)
         rows[0].append(pt.positions)
         rows[1].append(pt.velocities)
         rows[2].append(pt.accelerations)
     Y, Yd, Ydd = (np.array(r, dtype=float)[:, perm] for r in rows)
     if not (np.all(np.isfinite(Y)) and np.all(np.isfinite(Yd)) and np.all(np.isfinite(Ydd))):
-        return None, "reference_nonfinite"
+        return None, Reason.REFERENCE_NONFINITE
     try:
         return PreviewWindow(t_ns, Y, Yd, Ydd), None
     except ValueError:
-        return None, "reference_malformed"
+        return None, Reason.REFERENCE_MALFORMED

@@ -8,8 +8,13 @@
   (each callback only keeps the newest).
 - /reference: RELIABLE, KEEP_LAST 1, TRANSIENT_LOCAL: a controller that starts (or restarts) late still
   gets the current preview window at once.
-- /clock: RELIABLE, KEEP_LAST 1000 (as the state; rclpy's own /clock subscription is BEST_EFFORT depth 1;
-  both match).
+- /clock: RELIABLE, KEEP_LAST 1000, TRANSIENT_LOCAL (as the state, for the recorder; rclpy's own /clock
+  subscription is BEST_EFFORT VOLATILE depth 1 and matches). Transient local so that a node started while
+  lockstep sim time stands still (a restarted reference node) learns the current time at once:
+  ``CLOCK_READER_QOS`` (depth 1, transient local) is how the nodes read it.
+- realtime: the controller's state readers are ``STATE_READER_REALTIME_QOS`` (KEEP_LAST 1): it works on the
+  newest state and never through a backlog.
+- /wmm_controller/joint_commands: as the commands (the sim's lockstep reader must see every answer).
 - /diagnostics: RELIABLE, KEEP_LAST 10 (about 1 Hz per node).
 
 The recorder (wmm_control.bag.topics) offers and requests the same profiles; keep the two consistent.
@@ -19,17 +24,17 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_STATES, ODOM, RECORDED_DEPTH,
-                                REFERENCE)
+from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM,
+                                RECORDED_DEPTH, REFERENCE)
 
-__all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "INTERNALS", "DIAGNOSTICS",
-           "STATE_QOS", "COMMAND_QOS", "INTERNALS_QOS", "REFERENCE_QOS", "CLOCK_QOS", "DIAGNOSTICS_QOS",
-           "SIM_STREAMS", "STACK_STREAMS"]
+__all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
+           "STATE_QOS", "STATE_READER_REALTIME_QOS", "COMMAND_QOS", "INTERNALS_QOS", "REFERENCE_QOS", "CLOCK_QOS",
+           "CLOCK_READER_QOS", "DIAGNOSTICS_QOS", "SIM_STREAMS", "STACK_STREAMS"]
 
 
 #: The streams the sim publishes, and every stream of the closed loop (what a recorder must see).
 SIM_STREAMS = (CLOCK, JOINT_STATES, ODOM)
-STACK_STREAMS = (CLOCK, JOINT_STATES, ODOM, REFERENCE, COMMANDS, INTERNALS)
+STACK_STREAMS = (CLOCK, JOINT_STATES, ODOM, REFERENCE, JOINT_COMMANDS, INTERNALS)
 
 
 def _reliable(depth: int, transient_local: bool = False) -> QoSProfile:
@@ -38,8 +43,10 @@ def _reliable(depth: int, transient_local: bool = False) -> QoSProfile:
 
 
 STATE_QOS = _reliable(RECORDED_DEPTH)
+STATE_READER_REALTIME_QOS = _reliable(1)
 COMMAND_QOS = _reliable(RECORDED_DEPTH)
 INTERNALS_QOS = _reliable(RECORDED_DEPTH)
 REFERENCE_QOS = _reliable(1, transient_local=True)
-CLOCK_QOS = _reliable(RECORDED_DEPTH)
+CLOCK_QOS = _reliable(RECORDED_DEPTH, transient_local=True)
+CLOCK_READER_QOS = _reliable(1, transient_local=True)
 DIAGNOSTICS_QOS = _reliable(10)

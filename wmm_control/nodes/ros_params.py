@@ -108,9 +108,11 @@ class LiveParams:
         self.values: dict[str, Any] = self._declare()
         self._refuse_unknown_overrides()
         self._candidate: dict[str, Any] | None = None
+        self._started = False  # use_sim_time may still be set by the node itself (default_use_sim_time)
         node.add_pre_set_parameters_callback(self._pre_set)
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
+        self._started = True
 
     # -- declaration ------------------------------------------------------------------------------------
     def _declare(self) -> dict[str, Any]:
@@ -185,6 +187,10 @@ class LiveParams:
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         try:
+            for prm in params:
+                if prm.name == "use_sim_time" and self._started and \
+                        prm.value != self._node.get_parameter("use_sim_time").value:
+                    raise ConfigError("use_sim_time: fixed at start-up (the node's clock and timers are built on it)")
             cand, changed = self.candidate(params)
             if changed:
                 self._validate(cand, changed)

@@ -18,7 +18,6 @@ hot subscription of :class:`wmm_control.nodes.spin.HotLoop`).
 
 from __future__ import annotations
 
-import struct
 import time
 
 from rclpy.callback_groups import CallbackGroup
@@ -29,8 +28,13 @@ from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from wmm_control.nodes import qos
+from wmm_control.nodes.diagnostics import Counters
+from wmm_control.protocol import Partner, Reason, read_clock_ns
 
-__all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "StateClock", "clock_ns"]
+__all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "StateClock", "clock_ns", "ClockReader",
+           "CLOCK_PARTNER_TIMEOUT_S"]
+
+CLOCK_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a /clock publisher silent this long is given up (the sim restarted)
 
 
 class _NeverReady(CallbackGroup):
@@ -47,10 +51,33 @@ class _NeverReady(CallbackGroup):
 
 
 def clock_ns(msg: bytes) -> int:
-    """rosgraph_msgs/Clock, serialized (CDR) → sim time [integer ns]."""
-    big = len(msg) > 1 and msg[1] == 0  # CDR encapsulation 0x0000 = big endian, 0x0001 = little
-    sec, nsec = struct.unpack_from(">iI" if big else "<iI", msg, 4)
-    return sec * 1_000_000_000 + nsec
+    """rosgraph_msgs/Clock, serialized (CDR) → sim time [integer ns]; ValueError for anything else."""
+    t = read_clock_ns(msg)
+    if isinstance(t, Reason):
+        raise ValueError(f"not a sim time on /clock ({t})")
+    return t
+
+
+class ClockReader:
+    """/clock as a node accepts it: valid stamps only (:func:`~wmm_control.protocol.read_clock_ns`), from the one
+    publisher it paired with (:class:`~wmm_control.protocol.Partner`, any gap: the readers keep the newest
+    sample only); refusals counted by reason in ``rejected`` (shared with the node's own counters)."""
+
+    def __init__(self, rejected: Counters | None = None) -> None:
+        self.partner = Partner(max_gap=2**62, timeout_s=CLOCK_PARTNER_TIMEOUT_S)
+        self.rejected = rejected if rejected is not None else Counters()
+
+    def read(self, msg: bytes, info: dict | None) -> int | None:
+        """Sim time [ns] of one received /clock message, or None when refused."""
+        t = read_clock_ns(msg)
+        if isinstance(t, Reason):
+            self.rejected.add(t)
+            return None
+        seq = info.get("publication_sequence_number") if info else None
+        if not self.partner.admit(seq, time.monotonic()):
+            self.rejected.add(Reason.FOREIGN_PUBLISHER)
+            return None
+        return t
 
 
 def _take_over_clock(node: Node):
@@ -72,38 +99,53 @@ def _set_node_time(source, t_ns: int) -> None:
 
 
 class SlowClock:
-    """The node's sim time from /clock, polled every ``period_s`` [s, wall] (see the module docstring)."""
+    """The node's sim time from /clock, polled every ``period_s`` [s, wall] (see the module docstring).
 
-    def __init__(self, node: Node, *, period_s: float) -> None:
+    The reader is transient local (depth 1): a node started while sim time stands still (a lockstep sim
+    waiting for a restarted node) gets the current time at once. Every sample is checked
+    (:class:`ClockReader`); ``rejected`` counts the refusals."""
+
+    def __init__(self, node: Node, *, period_s: float, rejected: Counters | None = None) -> None:
         self._node = node
         self._source = _take_over_clock(node)
-        self._newest: bytes | None = None  # set by the callback if an executor serves it anyway
-        self._sub = node.create_subscription(ClockMsg, qos.CLOCK, self._on_clock,
-                                             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+        self.reader = ClockReader(rejected)
+        self._newest: list[tuple[bytes, dict | None]] = []  # set by the callback if an executor serves it anyway
+        self._sub = node.create_subscription(ClockMsg, qos.CLOCK, self._on_clock, qos.CLOCK_READER_QOS,
                                              callback_group=_NeverReady(), raw=True)
         self._last_ns: int | None = None
+        self.last_change_s = time.monotonic()  # [s, wall] when sim time last moved
         self.timer = node.create_timer(period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def _on_clock(self, msg: bytes) -> None:
+    def _on_clock(self, msg: bytes, info: dict) -> None:
         # Executors that ignore callback groups (rclpy's experimental EventsExecutor) deliver here.
-        self._newest = msg
+        self._newest.append((msg, info))
 
     def poll(self) -> None:
-        """Take the newest /clock sample (if any) and set the node clock to it."""
-        newest, self._newest = self._newest, None
+        """Take the /clock samples that came (the newest valid one wins) and set the node clock to it."""
+        taken_all, self._newest = self._newest, []
         with self._sub.handle:
             while True:
                 taken = self._sub.handle.take_message(self._sub.msg_type, True)
                 if taken is None:
                     break
-                newest = taken[0]
+                taken_all.append(taken)
+        newest = None
+        for msg, info in taken_all:
+            t = self.reader.read(msg, info)
+            if t is not None:
+                newest = t
         if newest is None or not self._source.ros_time_is_active:
             return
-        t_ns = clock_ns(newest)
-        if t_ns == self._last_ns:
+        if newest == self._last_ns:
             return
-        self._last_ns = t_ns
-        _set_node_time(self._source, t_ns)
+        self._last_ns = newest
+        self.last_change_s = time.monotonic()
+        _set_node_time(self._source, newest)
+
+    @property
+    def now_ns(self) -> int | None:
+        """The newest accepted sim time [ns], None before the first."""
+        return self._last_ns
 
 
 class SimTimeTimer:
@@ -120,7 +162,8 @@ class SimTimeTimer:
     ``use_sim_time`` (the node clock must be ROS time); the node clock follows the newest time seen.
     """
 
-    def __init__(self, node: Node, period_ns: int, callback, *, callback_group=None) -> None:
+    def __init__(self, node: Node, period_ns: int, callback, *, callback_group=None,
+                 rejected: Counters | None = None) -> None:
         if period_ns <= 0:
             raise ValueError(f"SimTimeTimer: period must be positive, got {period_ns} ns")
         self._source = _take_over_clock(node)
@@ -130,12 +173,21 @@ class SimTimeTimer:
         self._last_ns: int | None = None
         self._deferred = False  # /clock made a tick due; waiting for its state
         self.ticks = 0
+        self.skipped = 0  # ticks that fell between two firings (the timer fired late)
+        self.reader = ClockReader(rejected)
         self.subscription = node.create_subscription(
             ClockMsg, qos.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
             raw=True, callback_group=callback_group)
 
-    def _on_clock(self, msg: bytes) -> None:
-        self.on_clock(clock_ns(msg))
+    @property
+    def now_ns(self) -> int | None:
+        """The newest sim time seen [ns] (/clock or a state), None before the first."""
+        return self._last_ns
+
+    def _on_clock(self, msg: bytes, info: dict | None) -> None:
+        t = self.reader.read(msg, info)
+        if t is not None:
+            self.on_clock(t)
 
     def _now(self, t_ns: int) -> bool:
         """Take t as the current sim time; False for a time already passed (a late message)."""
@@ -148,6 +200,8 @@ class SimTimeTimer:
         return True
 
     def _fire(self, t_ns: int) -> None:
+        if self.ticks and t_ns >= self._next_ns + self.period_ns:
+            self.skipped += (t_ns - self._next_ns) // self.period_ns
         self._next_ns = (t_ns // self.period_ns + 1) * self.period_ns
         self._deferred = False
         self.ticks += 1
@@ -186,8 +240,8 @@ class StateClock:
             _set_node_time(self._source, t_ns)
 
 
-def follow_clock_slowly(node: Node, *, period_s: float = 0.01) -> SlowClock | None:
+def follow_clock_slowly(node: Node, *, period_s: float = 0.01, rejected: Counters | None = None) -> SlowClock | None:
     """Replace the node's per-message /clock callback by a poll every ``period_s``; None without sim time."""
     if not node._time_source.ros_time_is_active:  # noqa: SLF001
         return None
-    return SlowClock(node, period_s=period_s)
+    return SlowClock(node, period_s=period_s, rejected=rejected)

@@ -38,6 +38,7 @@ from rclpy.subscription import Subscription
 from rclpy.task import Future
 
 from wmm_control.errors import WmmError
+from wmm_control.nodes import exits
 
 __all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "drain", "hot_loop_enabled", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
 
@@ -220,11 +221,22 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
     SingleThreadedExecutor for the rest), unless WMM_HOT_LOOP=0.
 
     Returns the process exit code: the node's ``exit_code`` (0 unless it failed while running), 0 after
-    Ctrl-C / external shutdown, or 2 after a WmmError at start-up (one line on stderr).
+    SIGINT / SIGTERM (at any moment: :mod:`wmm_control.nodes.exits`) or an external shutdown, or 2 after a
+    WmmError at start-up (one line on stderr).
     """
-    rclpy.init(args=args)
+    exits.install()
+    try:
+        return _run_node(name, factory, args)
+    except exits.Stop:  # a signal during the teardown of _run_node's finally
+        return 0
+
+
+def _run_node(name: str, factory: Callable[[], Node], args: list[str] | None) -> int:
     node = executor = None
     try:
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         node = factory()
         gc.collect()
         gc.freeze()  # the start-up objects (modules, model, numba) leave the collector: no long gen-2 pauses
@@ -244,9 +256,10 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
     except WmmError as err:
         print(f"{name}: error: {err}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, exits.Stop):
         return 0
     finally:
+        exits.hold()
         if executor is not None:
             executor.shutdown()
         if node is not None:

@@ -40,7 +40,8 @@ from rclpy.task import Future
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_from_rclpy, subscription_qos
-from wmm_control.bag.topics import CLOCK, DEFAULT_TOPICS, READY_TOPICS, STACK_TOPICS, clock_ns, header_stamp_ns
+from wmm_control.bag.topics import (CLOCK, DEFAULT_TOPICS, READY_TOPICS, REFERENCE, STACK_TOPICS, valid_clock_ns,
+                                    valid_header_stamp_ns)
 from wmm_control.bag.writer import BagWriter, SimClockStamper
 from wmm_control.errors import ConfigError
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
@@ -73,7 +74,8 @@ RECORDER_PARAMS = [
               "is not used as bag time [s]", 0.0, float("inf")),
 ]
 
-_SEQ_CHECKED = {"/clock", "/joint_states", "/odom", "/wmm_controller/commands", "/wmm_controller/internals"}
+_SEQ_CHECKED = {"/clock", "/joint_states", "/odom", "/wmm_controller/commands", "/wmm_controller/joint_commands",
+                "/wmm_controller/internals"}
 
 
 def bag_name(scenario: str, when: datetime.datetime | None = None) -> str:
@@ -143,6 +145,7 @@ class RecorderNode(Node):
         self._tol_ns = int(self.p["stamp_tolerance_s"] * 1e9)
         self._last_seq: dict[str, int] = {}
         self.lost: dict[str, int] = {}
+        self.refused: dict[str, int] = {}
         self.received = 0
         self.cutoff_src_ns: int | None = None  # set on a stop request: later messages are not recorded
         self.after_cutoff = 0
@@ -195,7 +198,7 @@ class RecorderNode(Node):
         offered = [qos_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
         spec = DEFAULT_TOPICS.get(topic)
         qos = subscription_qos(offered if spec is None else [], depth=self.p["queue_depth"],
-                               transient_local=bool(spec and spec.transient_local))
+                               transient_local=topic == REFERENCE)  # no /clock history: the bag starts now
         self._types[topic] = msgtype
         if self.bag.has_header(msgtype):
             self._stamped.add(topic)
@@ -231,14 +234,29 @@ class RecorderNode(Node):
         self.received += 1
         self._check_seq(topic, info)
         if topic == CLOCK:
-            t = clock_ns(data)
+            t = valid_clock_ns(data)
+            if t is None:
+                self._refuse(topic, "clock_malformed")
+                return
             resolved = self.stamper.clock(src, t)
             if CLOCK in self._record:
                 self.bag.write(self._connection(CLOCK), t, data)
         else:
-            stamp = header_stamp_ns(data) if topic in self._stamped and len(data) >= 12 else None
+            stamp = None
+            if topic in self._stamped:
+                stamp = valid_header_stamp_ns(data)
+                if stamp is None:
+                    self._refuse(topic, "bad_stamp")
+                    return
             resolved = self.stamper.stamp(src, (self._connection(topic), data, stamp))
         self._write(resolved)
+
+    def _refuse(self, topic: str, reason: str) -> None:
+        """A message that cannot be placed on the timeline: not recorded, counted (custom_data['wmm.refused'])."""
+        key = f"{topic}: {reason}"
+        n = self.refused[key] = self.refused.get(key, 0) + 1
+        if n & (n - 1) == 0:
+            self.get_logger().warning(f"not recorded: {key} ({n} so far)")
 
     def _write(self, resolved) -> None:
         tol = self._tol_ns
@@ -319,6 +337,7 @@ class RecorderNode(Node):
             self.bag.set_custom_data("wmm.wall_s", repr((last[0] - first[0]) * 1e-9))
             self.bag.set_custom_data("wmm.sim_time_s", repr([first[1] * 1e-9, last[1] * 1e-9]))
         self.bag.set_custom_data("wmm.lost", json.dumps(self.lost))
+        self.bag.set_custom_data("wmm.refused", json.dumps(self.refused))
         missing = sorted(set(self._param_clients) - set(self._params))
         if missing:
             self.get_logger().warn(f"parameters of {', '.join(missing)} not fetched (node not running?)")

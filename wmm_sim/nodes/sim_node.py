@@ -1,24 +1,28 @@
 """`wmm_sim`: the plant as a ROS 2 node, clock master of the stack.
 
-Publishes /clock, /joint_states and /odom (layouts in :mod:`wmm_control.nodes.messages`), applies
-/wmm_controller/commands (saturated), and offers ``~/pause`` (std_srvs/SetBool), ``~/step`` and ``~/reset``
-(std_srvs/Trigger). The plant is whatever ``plant`` names (:func:`wmm_sim.plants.make_plant`).
+Publishes /clock, joint_states and odom (layouts in :mod:`wmm_control.nodes.messages`), applies the
+controller's stamped commands (wmm_controller/joint_commands) and, in realtime, Float64MultiArray commands
+(wmm_controller/commands), saturated; offers ``~/pause`` (std_srvs/SetBool), ``~/step`` and ``~/reset``
+(std_srvs/Trigger). The plant is whatever ``plant`` names (:func:`wmm_sim.plants.make_plant`). What it accepts
+follows :mod:`wmm_control.protocol` (docs/protocol.md): commands from one writer only, each checked.
 
 Modes (parameter ``mode``):
 
-- ``lockstep``: once the controller is matched on the state and command topics (and every node in
-  ``wait_for_subscribers`` subscribes to every stream), publish /clock t_k, /joint_states, /odom; step the
-  plant when the command for that state arrives (commands are matched to states first in, first out;
-  after a reset the answer to a state published before it is discarded); repeat. No timer or sleep is
-  on this path: the run is deterministic and as fast as the loop allows.
-- ``realtime``: step at 1/dt of wall time with the newest command, or zero effort when that command is
-  older than ``command_timeout`` (the watchdog, reported in /diagnostics). The steps run on a thread of
-  their own with absolute-deadline sleeps (an rclpy timer on the executor reached only ~830 Hz at 1 kHz
-  on a loaded 2-core machine); that thread also takes the commands, at the start of each step (so a
-  command's age is counted from the step that first saw it); the executor serves services, parameters
-  and diagnostics, and one lock guards the state the two threads share. A step more than
-  ``REALTIME_MAX_LAG_PERIODS`` late drops the missed periods (counted as ``events/overruns``) instead of
-  stepping back to back.
+- ``lockstep``: once a controller is matched on the state and command topics (and every node in
+  ``wait_for_subscribers`` subscribes to every stream), and no other sim publishes /clock, publish /clock t_k,
+  joint_states, odom; step the plant on the command that answers that state (its stamp, the actuators'
+  names, the echo of the state's sequence number), and on nothing else: a wrong, late or foreign command is
+  refused, counted and never consumed. While it waits, the state is offered again every ``reoffer_period``
+  (a restarted controller picks the run up). No timer or sleep is on the stepping path: the run is
+  deterministic and as fast as the loop allows.
+- ``realtime``: once a controller answered the state of t = 0 (``wait_for_controller``), step at 1/dt of
+  wall time with the newest command, or zero effort when that command is older than ``command_timeout``
+  (the watchdog, reported in /diagnostics). The steps run on a thread of their own with absolute-deadline
+  sleeps (an rclpy timer on the executor reached only ~830 Hz at 1 kHz on a loaded 2-core machine); that
+  thread also takes the commands, at the start of each step (so a command's age is counted from the step
+  that first saw it); the executor serves services, parameters and diagnostics, and one lock guards the
+  state the two threads share. A step more than ``REALTIME_MAX_LAG_PERIODS`` late drops the missed periods
+  (counted as ``events/overruns``) instead of stepping back to back.
 
 Either mode stops after ``duration`` sim seconds (0 = never): no state is published after the last step,
 and the process exits. Time stamps are sim time, t_k = k dt (integer nanoseconds).
@@ -45,10 +49,12 @@ from std_srvs.srv import SetBool, Trigger
 from wmm_control.errors import ConfigError, PlantError
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
-from wmm_control.nodes.messages import CommandDecoder, StateEncoder, actuator_order, set_stamp
+from wmm_control.nodes.graph import clock_error
+from wmm_control.nodes.messages import CommandDecoder, JointCommandDecoder, StateEncoder, actuator_order, set_stamp
 from wmm_control.nodes.ros_params import LiveParams
 from wmm_control.nodes.spin import HotCallbackGroup, drain, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
+from wmm_control.protocol import Partner, PendingState, Reason, log_due
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.plants import make_plant
 
@@ -60,6 +66,13 @@ DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
 REALTIME_MAX_LAG_PERIODS = 5  # realtime: a step later than this many periods resynchronises the deadline
 REALTIME_PRIORITY = 20  # realtime: SCHED_FIFO priority of the stepping thread, where the OS permits it
 REALTIME_SWITCH_INTERVAL_S = 2e-4  # realtime: the GIL hand-over interval (CPython's default 5 ms > dt)
+START_SETTLE_S = 0.3  # [s, wall] the start condition must hold this long (discovery settles: a second sim shows)
+COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is given up (a restarted one pairs)
+STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN on /diagnostics
+
+
+def _seq(info) -> int | None:
+    return info.get("publication_sequence_number") if info else None
 
 
 class SimNode(Node):
@@ -88,18 +101,28 @@ class SimNode(Node):
         self._tau_limit = np.minimum(P["limits.torque"], self._tau_max0)
         self._encoder = StateEncoder(desc)
         self._decoder = CommandDecoder(actuator_order(desc, P["actuators"]))
+        self._jdecoder = JointCommandDecoder(list(desc.actuators))
         self._zero = np.zeros(desc.p)
+        self._pending = PendingState()  # lockstep (and the realtime start): the state waiting for its answer
+        self._js_seq = 0  # joint_states messages published = the sequence number of the last one
+        self._state_bytes: tuple[bytes, bytes] | None = None  # the last state published (for re-offers)
+        self._jcmd_partner = Partner(max_gap=1, timeout_s=COMMAND_PARTNER_TIMEOUT_S)  # deep readers: every sample
+        self._array_partner = Partner(max_gap=1, timeout_s=COMMAND_PARTNER_TIMEOUT_S)
+        self._ready_since: float | None = None
+        self.clock_error = ""
 
         self._clock_pub = self.create_publisher(ClockMsg, qos.CLOCK, qos.CLOCK_QOS)
         self._js_pub = self.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
         self._odom_pub = self.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
         self._cmd_group = HotCallbackGroup()
+        self._jcmd_sub = self.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_joint_command,
+                                                  qos.COMMAND_QOS, raw=True, callback_group=self._cmd_group)
         self._cmd_sub = self.create_subscription(Float64MultiArray, qos.COMMANDS, self._on_command, qos.COMMAND_QOS,
                                                  raw=True, callback_group=self._cmd_group)
         # lockstep: the commands are served by nodes.spin.HotLoop under `ros2 run`; realtime: by the
         # stepping thread itself, at each step (nodes.spin.drain)
-        self.hot_subscriptions = [self._cmd_sub] if self.mode == "lockstep" else []
+        self.hot_subscriptions = [self._jcmd_sub, self._cmd_sub] if self.mode == "lockstep" else []
         self.create_service(SetBool, "~/pause", self._locked(self._on_pause))
         self.create_service(Trigger, "~/step", self._locked(self._on_step))
         self.create_service(Trigger, "~/reset", self._locked(self._on_reset))
@@ -109,10 +132,8 @@ class SimNode(Node):
         self.k = 0  # index of the current state, t_k = k dt
         self.started = False
         self.paused = False
-        self._awaiting = False  # lockstep: state k published, its command not yet received
         self._held: np.ndarray | None = None  # lockstep: the command for state k, held while paused
         self._step_budget = 0  # lockstep: steps granted by ~/step while paused
-        self._discard = 0  # lockstep: commands still to come for states published before a reset
         self._tau_applied: np.ndarray | None = None
         self._cmd = np.zeros(desc.p)  # realtime: newest command and its arrival [s, monotonic]
         self._cmd_wall: float | None = None
@@ -127,6 +148,7 @@ class SimNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._steady = steady
         self._handshake_timer = self.create_timer(HANDSHAKE_PERIOD_S, self._check_start, clock=steady)
+        self.create_timer(min(0.1, P["reoffer_period"] / 2), self._locked(self._reoffer), clock=steady)
         self._step_timer = None  # (kept for subclasses; the realtime steps run on _step_thread)
         self._step_thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -157,22 +179,58 @@ class SimNode(Node):
     # -- start ----------------------------------------------------------------------------------------------
     def _check_start(self) -> None:
         missing = self._missing()
+        now = time.monotonic()
+        if not missing:
+            self._ready_since = self._ready_since or now
+            if now - self._ready_since < START_SETTLE_S:
+                missing = "discovery to settle"
+        else:
+            self._ready_since = None
+        if not missing:
+            self.clock_error = clock_error(self, own=True)
+            if self.clock_error:
+                self._refuse_start(self.clock_error)
+                return
         if missing:
             if missing != self._waiting_for:
                 self.get_logger().info(f"waiting for {missing}")
                 self._waiting_for = missing
             return
         self._handshake_timer.cancel()
-        self.started = True
         self._waiting_for = ""
         self._wall0 = time.perf_counter()
-        self.get_logger().info(f"starting the {self.mode} run")
-        self._publish_state()
-        if self.mode == "realtime":
-            sys.setswitchinterval(min(sys.getswitchinterval(), REALTIME_SWITCH_INTERVAL_S))
-            self._cmd_group.claimed = True  # from now on the stepping thread takes the commands
-            self._step_thread = threading.Thread(target=self._step_loop, name="wmm_sim_steps", daemon=True)
-            self._step_thread.start()
+        if self.mode == "lockstep":
+            self.started = True
+            self.get_logger().info("starting the lockstep run")
+            self._publish_state()
+        elif self.params.values["wait_for_controller"]:
+            self._waiting_for = "the controller's answer to t = 0"
+            self.get_logger().info("realtime: waiting for the controller's answer to the state of t = 0")
+            self._publish_state()
+        else:
+            self._start_realtime()
+
+    def _refuse_start(self, why: str) -> None:
+        """Another sim runs on this domain: never step (ERROR, exit 1)."""
+        self._handshake_timer.cancel()
+        self.get_logger().error(f"{why}: refusing to start")
+        self.exit_code = 1
+        stamp = TimeMsg()
+        self._diag_pub.publish(diagnostic_array(stamp, NODE_NAME, DiagnosticStatus.ERROR, f"not started: {why}",
+                                                [("sim_time_s", "0.000000"), ("steps", "0")]))
+        if not self.finished.done():
+            self.finished.set_result(False)
+
+    def _start_realtime(self) -> None:
+        """Realtime: the stepping thread from now on (the lock held or before spinning)."""
+        self.started = True
+        self._waiting_for = ""
+        self._pending.clear()
+        self.get_logger().info("starting the realtime run")
+        sys.setswitchinterval(min(sys.getswitchinterval(), REALTIME_SWITCH_INTERVAL_S))
+        self._cmd_group.claimed = True  # from now on the stepping thread takes the commands
+        self._step_thread = threading.Thread(target=self._step_loop, name="wmm_sim_steps", daemon=True)
+        self._step_thread.start()
 
     def _missing(self) -> str:
         """What the start still waits for ('' = nothing)."""
@@ -180,12 +238,12 @@ class SimNode(Node):
         for topic, pub in own.items():
             if pub.get_subscription_count() < len(self.get_subscriptions_info_by_topic(topic)):
                 return f"DDS to match the subscribers of {topic}"
-        if self.mode == "lockstep":
-            pubs = self.get_publishers_info_by_topic(qos.COMMANDS)
+        if self.mode == "lockstep" or self.params.values["wait_for_controller"]:
+            pubs = self.get_publishers_info_by_topic(qos.JOINT_COMMANDS)
             if not pubs:
-                return f"a controller publishing {qos.COMMANDS}"
-            if self._cmd_sub.get_publisher_count() < len(pubs):
-                return f"DDS to match the publishers of {qos.COMMANDS}"
+                return f"a controller publishing {qos.JOINT_COMMANDS}"
+            if self._jcmd_sub.get_publisher_count() < len(pubs):
+                return f"DDS to match the publishers of {qos.JOINT_COMMANDS}"
             controllers = {i.node_name for i in pubs}
             for topic in (qos.JOINT_STATES, qos.ODOM):
                 absent = controllers - {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}
@@ -208,9 +266,26 @@ class SimNode(Node):
         if rates is None:
             rates = plant.robot.dynamics.wheel_rates(plant.q, plant.v)
         js, odom = self._encoder.encode(t_ns, plant.q, plant.v, plant.wheel_angles, rates, self._tau_applied)
-        self._awaiting = True
+        self._offer(t_ns, js, odom)
+
+    def _offer(self, t_ns: int, js: bytes, odom: bytes) -> None:
+        """Publish the state of t_ns and wait for its answer (lockstep; realtime: the state of t = 0)."""
+        self._state_bytes = (js, odom)
+        self._js_seq += 1  # each writer numbers its samples 1, 2, 3, …: this is the sequence number of js
+        if self.mode == "lockstep" or not self.started:
+            self._pending.offer(t_ns, self._js_seq, time.monotonic())
         self._js_pub.publish(js)
         self._odom_pub.publish(odom)
+
+    def _reoffer(self) -> None:
+        """Steady timer: publish the pending state again when its answer is overdue (a restarted controller,
+        a lost answer); the controller answers a re-offer of a state it answered with the same command."""
+        pend = self._pending
+        if not pend.waiting or self._state_bytes is None or self.finished.done():
+            return
+        if time.monotonic() - pend.offered_s >= self.params.values["reoffer_period"]:
+            self.events.add("reoffers")
+            self._offer(pend.stamp_ns, *self._state_bytes)
 
     def _advance(self, tau: np.ndarray, publish: bool = True) -> None:
         """One plant step under tau (clipped to the live limit), then the next state (unless finished)."""
@@ -234,7 +309,7 @@ class SimNode(Node):
             self._clock_pub.publish(self._encoder.clock(self.k * self.dt_ns))
 
     def _finish(self) -> None:
-        self._awaiting = False
+        self._pending.clear()
         if self._step_timer is not None:
             self._step_timer.cancel()
         wall = time.perf_counter() - self._wall0
@@ -275,31 +350,65 @@ class SimNode(Node):
         self._diag_pub.publish(msg)
         self._diag_pub.wait_for_all_acked(Duration(seconds=2))
 
-    def _on_command(self, msg: bytes) -> None:
-        reason = self._decoder.decode(msg)
+    def _on_joint_command(self, msg: bytes, info: dict | None) -> None:
+        """wmm_controller/joint_commands: lockstep steps on the answer to the pending state, and nothing else;
+        realtime keeps the newest (the first answer to t = 0 starts the run)."""
+        if not self._jcmd_partner.admit(_seq(info), time.monotonic()):
+            self._log_rejected(Reason.FOREIGN_PUBLISHER)
+            return
+        dec = self._jdecoder
+        reason = dec.decode(msg)
         if reason:
             self._log_rejected(reason)
-        if self.mode == "realtime":
-            if not reason:
-                with self._lock:
-                    self._cmd[:] = self._decoder.tau
-                    self._cmd_wall = time.monotonic()
             return
-        if self._discard:
-            self._discard -= 1
-            self.events.add("command_before_reset_discarded")
+        if self.finished.done():
+            self.events.add("command_after_end")
             return
-        if not self._awaiting or self.finished.done():
-            self.events.add("command_without_state")
+        if self.mode == "realtime" and self.started:
+            if dec.stamp_ns > self.k * self.dt_ns:
+                self._log_rejected(Reason.COMMAND_FUTURE)
+                return
+            with self._lock:
+                self._cmd[:] = dec.tau
+                self._cmd_wall = time.monotonic()
             return
-        self._awaiting = False
-        tau = self._zero if reason else self._decoder.tau
+        reason = self._pending.answer(dec.stamp_ns, dec.echo)
+        if reason:
+            if reason is Reason.COMMAND_NOT_PENDING and self._pending.stamp_ns is not None \
+                    and dec.stamp_ns < self._pending.stamp_ns and self._jcmd_partner.paired:
+                self.events.add("late_answer")  # the partner answering a re-offer already answered
+            else:
+                self._log_rejected(reason)
+            return
+        self._pending.clear()
+        if self.mode == "realtime":  # the answer to t = 0: the run starts with it
+            self._cmd[:] = dec.tau
+            self._cmd_wall = time.monotonic()
+            self._start_realtime()
+            return
+        tau = dec.tau
         if self.paused and not self._step_budget:
             self._held = tau.copy()
             return
         if self._step_budget:
             self._step_budget -= 1
         self._advance(tau)
+
+    def _on_command(self, msg: bytes, info: dict | None) -> None:
+        """wmm_controller/commands (Float64MultiArray): a realtime input; refused (counted) in lockstep."""
+        reason = self._decoder.decode(msg)
+        if reason:
+            self._log_rejected(reason)
+            return
+        if self.mode == "lockstep":
+            self._log_rejected(Reason.COMMAND_ARRAY_IN_LOCKSTEP)
+            return
+        if not self._array_partner.admit(_seq(info), time.monotonic()):
+            self._log_rejected(Reason.FOREIGN_PUBLISHER)
+            return
+        with self._lock:
+            self._cmd[:] = self._decoder.tau
+            self._cmd_wall = time.monotonic()
 
     def _realtime_command(self) -> np.ndarray:
         """The newest command, or zero effort when it is older than command_timeout (watchdog)."""
@@ -319,6 +428,7 @@ class SimNode(Node):
         with it (called by the stepping thread every dt)."""
         with self._lock:
             if self._cmd_group.claimed:
+                drain(self._jcmd_sub)
                 drain(self._cmd_sub)
             if self.paused or self.finished.done():
                 return
@@ -396,9 +506,7 @@ class SimNode(Node):
             response.success, response.message = False, "the run has finished"
             return response
         self.plant.reset()
-        if self._awaiting and self.mode == "lockstep":
-            self._discard += 1  # the controller still answers the state published before the reset
-        self._awaiting = False
+        self._pending.clear()  # an answer to a state before the reset no longer answers anything
         self._held = None
         self._step_budget = 0
         self._tau_applied = None
@@ -412,10 +520,10 @@ class SimNode(Node):
         return response
 
     # -- diagnostics ----------------------------------------------------------------------------------------
-    def _log_rejected(self, reason: str) -> None:
+    def _log_rejected(self, reason: Reason) -> None:
         n = self.rejected.add(reason)
-        if n & (n - 1) == 0:  # 1st, 2nd, 4th, 8th, ... occurrence: rate-limited by doubling
-            self.get_logger().warning(f"rejected command ({reason}, {n} so far): applying zero effort")
+        if log_due(n):  # 1st, 2nd, 4th, 8th, ... occurrence: rate-limited by doubling
+            self.get_logger().warning(f"refused a command ({reason}, {n} so far)")
 
     def publish_diagnostics(self) -> None:
         """One /diagnostics report (the timer calls it about once a second)."""
@@ -423,13 +531,24 @@ class SimNode(Node):
         t = self.k * self.plant.dt
         rtf = (t - self._diag_sim0) / max(now - self._diag_wall0, 1e-9)
         self._diag_sim0, self._diag_wall0 = t, now
+        pend = self._pending
+        waited = now - pend.since_s if pend.waiting else 0.0
+        if self.started or not self._waiting_for:
+            self.clock_error = clock_error(self, own=True)
         values = [("mode", self.mode), ("plant", self.plant.name), ("sim_time_s", f"{t:.6f}"),
                   ("steps", str(self.k)), ("realtime_factor", f"{rtf:.3f}"), ("paused", str(self.paused)),
                   ("waiting_for", self._waiting_for), ("watchdog_active", str(self.watchdog_active)),
+                  ("answer_wait_s", f"{waited:.3f}"), ("controller_pairings", str(self._jcmd_partner.pairings)),
+                  ("clock_error", self.clock_error),
                   *self._stats.report(), *self.rejected.items_as("rejected"), *self.events.items_as("events")]
         level, message = DiagnosticStatus.OK, "running"
-        if self._waiting_for:
+        if self.clock_error:
+            level, message = DiagnosticStatus.ERROR, self.clock_error
+        elif self._waiting_for:
             level, message = DiagnosticStatus.WARN, f"waiting for {self._waiting_for}"
+        elif waited > STALL_REPORT_S and not self.paused:
+            level, message = DiagnosticStatus.WARN, (f"waiting {waited:.1f} s for the answer to the state of "
+                                                     f"t = {pend.stamp_ns * 1e-9:.6f} s (offered {pend.offers} times)")
         elif self.finished.done():
             message = "finished"
         elif self.watchdog_active:

@@ -1,0 +1,42 @@
+"""Entry points of the four node executables (console scripts and ``lib/wmm_control/<exe>`` alike).
+
+Each installs the exit handlers (:mod:`wmm_control.nodes.exits`) first and imports its node module only
+then, so that a SIGINT or SIGTERM during the seconds of imports (numpy, Pinocchio, MuJoCo, rclpy) also
+ends the process with exit code 0 and no traceback.
+"""
+
+from __future__ import annotations
+
+from wmm_control.nodes import exits
+
+__all__ = ["sim_node", "controller_node", "reference_node", "recorder_node"]
+
+
+def _run(module: str) -> int:
+    exits.install()
+    try:
+        import importlib
+
+        return importlib.import_module(module).main()
+    except exits.Stop:
+        return 0
+
+
+def sim_node() -> int:
+    """`ros2 run wmm_control sim_node`."""
+    return _run("wmm_sim.nodes.sim_node")
+
+
+def controller_node() -> int:
+    """`ros2 run wmm_control controller_node`."""
+    return _run("wmm_control.nodes.controller_node")
+
+
+def reference_node() -> int:
+    """`ros2 run wmm_control reference_node`."""
+    return _run("wmm_control.nodes.reference_node")
+
+
+def recorder_node() -> int:
+    """`ros2 run wmm_control recorder_node`."""
+    return _run("wmm_sim.nodes.recorder_node")

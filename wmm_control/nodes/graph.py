@@ -1,0 +1,28 @@
+"""What the ROS graph says about the stack's topics (fully qualified names): who publishes /clock.
+
+A second /clock publisher is a second sim on the domain (or a replay with --clock): every node reports it as
+an ERROR on /diagnostics, and a lockstep sim that finds one before its first step refuses to start.
+"""
+
+from __future__ import annotations
+
+from rclpy.node import Node
+
+from wmm_control.nodes import qos
+
+__all__ = ["clock_publishers", "clock_error"]
+
+
+def clock_publishers(node: Node) -> list[str]:
+    """Fully qualified names of the nodes publishing /clock (one entry per publisher)."""
+    infos = node.get_publishers_info_by_topic(node.resolve_topic_name(qos.CLOCK))
+    return sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+
+
+def clock_error(node: Node, *, own: bool = False) -> str:
+    """'' when at most one sim publishes /clock (``own``: this node is one of them), else the ERROR text."""
+    pubs = clock_publishers(node)
+    if len(pubs) <= 1:
+        return ""
+    others = [p for p in pubs if p != node.get_fully_qualified_name()] if own else pubs
+    return f"{len(pubs)} publishers of /clock ({', '.join(others)}): more than one sim on this domain"

@@ -1,0 +1,198 @@
+"""The stack's wire protocol (v2), ROS-free: why a message is refused, stamps, partners, lockstep answers.
+
+Every node applies the same rules (docs/protocol.md is the contract in prose):
+
+- **Stamps and clocks** (:func:`stamp_ok`, :func:`read_clock_ns`): a ``builtin_interfaces/Time`` is valid
+  when ``sec >= 0`` and ``0 <= nanosec < 1e9``; a serialized ``rosgraph_msgs/Clock`` must be exactly one
+  such stamp (12 bytes with the CDR header). Anything else is refused with a :class:`Reason`, never raised.
+- **One partner per stream** (:class:`Partner`): rclpy 7.1.6's message info has no publisher GID, but every
+  DDS writer numbers its samples 1, 2, 3, … on its own (``publication_sequence_number``). A node pairs with
+  the writer of the first message it accepts on a stream and from then on accepts only messages that
+  continue that writer's numbering (``last < seq <= last + max_gap``; ``max_gap`` 1 on a deep reliable
+  reader, which sees every sample, larger on a depth-1 reader, which skips). A message that does not is
+  ``foreign_publisher``. A partner silent for ``timeout_s`` of wall time is given up: the next message
+  pairs anew (a restarted node, a paused run).
+- **Lockstep answers** (:class:`PendingState`): the sim publishes the state of t_k and steps only on the
+  command that answers it: ``header.stamp`` = t_k, ``name`` = the actuators, and ``header.frame_id`` = the
+  publication sequence number of a ``joint_states`` message of t_k (the echo), which only a reader of that
+  state knows. A wrong, late or duplicate answer is refused and never consumed; the sim re-offers the
+  pending state (publishes it again) while it waits, so a restarted controller picks the run up.
+- **Rate-limited logs** (:func:`log_due`): the 1st, 2nd, 4th, 8th, … occurrence of a reason is logged.
+"""
+
+from __future__ import annotations
+
+import struct
+from enum import Enum
+
+__all__ = ["Reason", "NS", "stamp_ok", "read_clock_ns", "Partner", "PendingState", "log_due", "echo_of",
+           "ECHO_WIDTH"]
+
+NS = 1_000_000_000
+ECHO_WIDTH = 20  # digits of the echo in a command's header.frame_id (a uint64 in decimal, zero-padded)
+
+
+class Reason(str, Enum):
+    """Why a node refused a message (the key ``rejected/<value>`` of its /diagnostics status)."""
+
+    FOREIGN_PUBLISHER = "foreign_publisher"  # not the writer this node is paired with on the stream
+    # /clock and stamps
+    CLOCK_MALFORMED = "clock_malformed"
+    CLOCK_BAD_STAMP = "clock_bad_stamp"
+    BAD_STAMP = "bad_stamp"  # a header stamp with sec < 0 or nanosec >= 1e9
+    # the state (controller)
+    JOINT_STATES_MALFORMED = "joint_states_malformed"
+    JOINT_STATES_MISSING_JOINT = "joint_states_missing_joint"
+    JOINT_STATES_NONFINITE = "joint_states_nonfinite"
+    ODOM_MALFORMED = "odom_malformed"
+    ODOM_NONFINITE = "odom_nonfinite"
+    ODOM_BAD_QUATERNION = "odom_bad_quaternion"
+    STATE_STAMP_MISMATCH = "state_stamp_mismatch"  # /joint_states and /odom of different stamps
+    STATE_STAMP_PAST = "state_stamp_past"
+    STATE_STAMP_FUTURE = "state_stamp_future"  # realtime: stamped after the newest /clock
+    # /reference (controller)
+    REFERENCE_WRONG_NAMES = "reference_wrong_names"
+    REFERENCE_EMPTY = "reference_empty"
+    REFERENCE_MALFORMED = "reference_malformed"
+    REFERENCE_NONFINITE = "reference_nonfinite"
+    REFERENCE_NOT_COVERING = "reference_not_covering"  # a window that does not cover the current time
+    # commands (sim)
+    COMMAND_MALFORMED = "command_malformed"
+    COMMAND_WRONG_LENGTH = "command_wrong_length"
+    COMMAND_NONFINITE = "command_nonfinite"
+    COMMAND_WRONG_NAMES = "command_wrong_names"
+    COMMAND_NOT_PENDING = "command_not_pending"  # lockstep: answers no state the sim waits for
+    COMMAND_BAD_ECHO = "command_bad_echo"  # lockstep: header.frame_id is not the echo of the pending state
+    COMMAND_FUTURE = "command_future"  # realtime: stamped after the sim's current time
+    COMMAND_ARRAY_IN_LOCKSTEP = "command_array_in_lockstep"  # Float64MultiArray: off the lockstep path
+    # the law (controller)
+    LAW_ERROR = "law_error"
+    LAW_NONFINITE = "law_nonfinite"
+
+    def __str__(self) -> str:  # f"{reason}" gives the key
+        return self.value
+
+
+def stamp_ok(sec: int, nanosec: int) -> bool:
+    """A builtin_interfaces/Time that is a sim time: sec >= 0 and 0 <= nanosec < 1e9."""
+    return sec >= 0 and 0 <= nanosec < NS
+
+
+_CLOCK_LE = struct.Struct("<iI")
+_CLOCK_BE = struct.Struct(">iI")
+
+
+def read_clock_ns(buf) -> int | Reason:
+    """Sim time [ns] of a serialized rosgraph_msgs/Clock, or the Reason it is refused (never raises).
+
+    CDR: a 4-byte encapsulation header (0x00 0x00 big / 0x00 0x01 little endian), int32 sec, uint32 nanosec;
+    serializers may pad the payload to a multiple of 4 (it is 12 bytes either way).
+    """
+    if len(buf) != 12 or buf[0] != 0 or buf[1] not in (0, 1):
+        return Reason.CLOCK_MALFORMED
+    sec, nsec = (_CLOCK_LE if buf[1] == 1 else _CLOCK_BE).unpack_from(buf, 4)
+    if not stamp_ok(sec, nsec):
+        return Reason.CLOCK_BAD_STAMP
+    return sec * NS + nsec
+
+
+def log_due(count: int) -> bool:
+    """Whether the ``count``-th occurrence of something is logged: 1st, 2nd, 4th, 8th, …"""
+    return count > 0 and count & (count - 1) == 0
+
+
+def echo_of(frame_id: str) -> int | None:
+    """The sequence number echoed in a command's header.frame_id (decimal digits), or None."""
+    if not frame_id or len(frame_id) > ECHO_WIDTH or not frame_id.isdigit():
+        return None
+    return int(frame_id)
+
+
+class Partner:
+    """The one writer a node accepts on one stream, told apart by its publication sequence numbers.
+
+    Parameters
+    ----------
+    max_gap:
+        The largest step between two accepted sequence numbers: 1 where the reader sees every sample
+        (reliable, deep enough), more where it keeps only the newest (depth 1).
+    timeout_s:
+        A partner silent this long [s, wall] is given up: the next message pairs anew.
+    """
+
+    def __init__(self, *, max_gap: int = 1, timeout_s: float = 1.0) -> None:
+        if max_gap < 1:
+            raise ValueError(f"Partner: max_gap must be >= 1, got {max_gap}")
+        self.max_gap = int(max_gap)
+        self.timeout_s = float(timeout_s)
+        self.last: int | None = None  # sequence number of the last accepted message
+        self.last_s = 0.0  # when it was accepted [s, wall]
+        self.pairings = 0  # how often a (new) partner was taken
+
+    @property
+    def paired(self) -> bool:
+        """Whether a partner is known."""
+        return self.last is not None
+
+    def release(self) -> None:
+        """Forget the partner: the next message pairs anew."""
+        self.last = None
+
+    def silent(self, now_s: float) -> bool:
+        """Whether the partner has been silent for longer than ``timeout_s``."""
+        return self.last is None or now_s - self.last_s > self.timeout_s
+
+    def admit(self, seq: int | None, now_s: float) -> bool:
+        """Accept a message with sequence number ``seq`` at ``now_s`` [s, wall]? None (no sequence numbers,
+        e.g. a handler called directly) is accepted without pairing."""
+        if seq is None:
+            return True
+        last = self.last
+        if last is not None and last < seq <= last + self.max_gap:
+            self.last, self.last_s = seq, now_s
+            return True
+        if last is not None and not self.silent(now_s):
+            return False
+        self.last, self.last_s = seq, now_s  # first message, or the partner went silent: pair with this one
+        self.pairings += 1
+        return True
+
+
+class PendingState:
+    """The lockstep sim's state in flight: its stamp, the sequence numbers it was offered with, its age.
+
+    ``offer(stamp, seq, now)`` records a publication of the state (first or re-offer) and ``answer(stamp,
+    echo)`` checks a command against it: None when it answers the pending state, else the Reason.
+    """
+
+    def __init__(self) -> None:
+        self.stamp_ns: int | None = None
+        self.first_seq = 0  # joint_states sequence numbers of the first and the latest offer
+        self.last_seq = 0
+        self.offered_s = 0.0  # [s, wall] the latest offer
+        self.since_s = 0.0  # [s, wall] the first offer
+        self.offers = 0
+
+    @property
+    def waiting(self) -> bool:
+        """Whether a state waits for its answer."""
+        return self.stamp_ns is not None
+
+    def offer(self, stamp_ns: int, seq: int, now_s: float) -> None:
+        """The state of ``stamp_ns`` was published as joint_states message number ``seq``."""
+        if self.stamp_ns != stamp_ns:
+            self.stamp_ns, self.first_seq, self.since_s, self.offers = stamp_ns, seq, now_s, 0
+        self.last_seq, self.offered_s = seq, now_s
+        self.offers += 1
+
+    def clear(self) -> None:
+        """Answered (or abandoned: a reset, the end)."""
+        self.stamp_ns = None
+
+    def answer(self, stamp_ns: int, echo: int | None) -> Reason | None:
+        """None when (stamp, echo) answers the pending state, else why not."""
+        if self.stamp_ns is None or stamp_ns != self.stamp_ns:
+            return Reason.COMMAND_NOT_PENDING
+        if echo is None or not self.first_seq <= echo <= self.last_seq:
+            return Reason.COMMAND_BAD_ECHO
+        return None

@@ -1,5 +1,5 @@
-"""Realtime mode: the sim steps on the wall clock, its watchdog zeroes the effort when commands stop, and
-the whole stack runs with the controller on its sim-time timer."""
+"""Realtime mode: the sim steps on the wall clock (once the state of t = 0 was answered), its watchdog zeroes
+the effort when commands stop, and the whole stack runs with the controller on its sim-time timer."""
 
 import time
 
@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
 from rclpy.clock import Clock as RclpyClock, ClockType
 from rclpy.context import Context
 from sensor_msgs.msg import JointState
@@ -16,6 +17,7 @@ from wmm_control.nodes import qos
 from wmm_control.nodes.inprocess import InProcessStack
 from wmm_control.nodes.ros_params import to_overrides
 from wmm_control.nodes.spin import make_executor
+from wmm_control.protocol import ECHO_WIDTH
 from wmm_control.scenario import load_scenario
 from wmm_sim.nodes.sim_node import SimNode
 
@@ -31,10 +33,27 @@ def spin_for(executor, seconds):
         executor.spin_once(timeout_sec=0.01)
 
 
-def test_watchdog_zeroes_effort_when_commands_stop():
+def _joint_command(t_ns: int, echo: int, names, effort) -> JointState:
+    """A protocol-v2 command: stamped with the state answered, its /joint_states sequence number echoed."""
+    msg = JointState(name=list(names), effort=list(effort))
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 10**9)
+    msg.header.frame_id = f"{echo:0{ECHO_WIDTH}d}"
+    return msg
+
+
+@pytest.mark.parametrize("kind", ["joint_commands", "array"])
+def test_watchdog_zeroes_effort_when_commands_stop(kind):
     """While commands arrive the sim applies them; once the newest is older than command_timeout it
-    applies zero effort, says so in /diagnostics, and applies commands again when they come back."""
-    scn = load_scenario(CONFIG, ["sim.mode=realtime", "sim.duration=0.0", "sim.command_timeout=0.05"])
+    applies zero effort, says so in /diagnostics, and applies commands again when they come back.
+
+    ``joint_commands``: the stamped commands of protocol v2; the sim (``wait_for_controller``, the default)
+    publishes the state of t = 0 and steps only once a command answering it (its stamp, the echo of its
+    sequence number) arrived; later commands are stamped with the newest state received. ``array``: the
+    Float64MultiArray realtime input, with ``wait_for_controller: false`` (the sim starts at once)."""
+    overrides = ["sim.mode=realtime", "sim.duration=0.0", "sim.command_timeout=0.05"]
+    if kind == "array":
+        overrides.append("sim.wait_for_controller=false")
+    scn = load_scenario(CONFIG, overrides)
     ctx = Context()
     rclpy.init(context=ctx)
     nodes, executor = [], None
@@ -42,27 +61,49 @@ def test_watchdog_zeroes_effort_when_commands_stop():
         sim = SimNode(context=ctx, parameter_overrides=to_overrides(scn.sim))
         test = rclpy.create_node("commander", context=ctx)
         nodes += [sim, test]
-        pub = test.create_publisher(Float64MultiArray, qos.COMMANDS, qos.COMMAND_QOS)
-        msg = Float64MultiArray(data=COMMAND)
-        msg.layout.dim = [MultiArrayDimension(label="actuators", size=4, stride=4)]
-        sending = [True]
-        test.create_timer(0.01, lambda: sending[0] and pub.publish(msg),
-                          clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
-        efforts, diags = [], []
-        joints = list(sim.plant.robot.desc.actuator_joints)
+        desc = sim.plant.robot.desc
+        joints = list(desc.actuator_joints)
+        states = []  # (stamp [ns], /joint_states sequence number) of each state received
+        if kind == "array":
+            pub = test.create_publisher(Float64MultiArray, qos.COMMANDS, qos.COMMAND_QOS)
+            msg = Float64MultiArray(data=COMMAND)
+            msg.layout.dim = [MultiArrayDimension(label="actuators", size=4, stride=4)]
+            send = lambda: pub.publish(msg)  # noqa: E731
+        else:
+            pub = test.create_publisher(JointState, qos.JOINT_COMMANDS, qos.COMMAND_QOS)
 
-        def on_js(m):
+            def send():
+                if states:  # answers the newest state (the first one: t = 0, which starts the run)
+                    t_ns, seq = states[-1]
+                    pub.publish(_joint_command(t_ns, seq, desc.actuators, COMMAND))
+        sending = [True]
+        test.create_timer(0.01, lambda: sending[0] and send(), clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
+        efforts, diags = [], []
+
+        def on_js(m, info):
             index = [m.name.index(j) for j in joints]
             efforts.append([m.effort[i] for i in index])
+            states.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, info["publication_sequence_number"]))
 
         test.create_subscription(JointState, qos.JOINT_STATES, on_js, 1000)
+        test.create_subscription(Odometry, qos.ODOM, lambda m: None, 1000)  # a controller reads both halves
         test.create_subscription(DiagnosticArray, qos.DIAGNOSTICS, diags.append, 100)
         executor = make_executor(ctx)
         for n in nodes:
             executor.add_node(n)
+        if kind == "joint_commands":  # the state of t = 0, and no step before its answer
+            sending[0] = False
+            end = time.monotonic() + 10.0
+            while not states and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.01)
+            assert states and states[0][0] == 0
+            spin_for(executor, 0.2)
+            assert sim.k == 0 and not sim.started and all(t == 0 for t, _ in states)
+            sending[0] = True
         spin_for(executor, 0.5)
-        assert sim.k > 0 and not sim.watchdog_active
+        assert sim.k > 0 and sim.started and not sim.watchdog_active
         assert efforts[-1] == COMMAND
+        assert sim.rejected == {}
         sending[0] = False
         spin_for(executor, 0.4)
         assert sim.watchdog_active
@@ -79,6 +120,7 @@ def test_watchdog_zeroes_effort_when_commands_stop():
         assert not sim.watchdog_active and efforts[-1] == COMMAND
         # the stop above tripped it (a trip at start, before the first command, depends on start-up order)
         assert sim.events["watchdog_trips"] >= 1
+        assert sim.rejected == {}
     finally:
         if executor is not None:
             executor.shutdown()

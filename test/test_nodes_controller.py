@@ -1,5 +1,6 @@
 """The controller node against a scripted sim: malformed and non-finite inputs give a safe output and are
-counted, every lockstep state is answered once, a late reference is waited for, stale state is detected."""
+counted, every complete lockstep state is answered once with a command stamped with that state and echoing
+its /joint_states sequence number (protocol v2), a late reference is waited for, stale state is detected."""
 
 import math
 
@@ -9,16 +10,16 @@ import rclpy
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import read_float64_array
+from wmm_control.nodes.cdr import read_joint_command
 from wmm_control.nodes.controller_node import ControllerNode
 from wmm_control.nodes.messages import StateEncoder, reference_message
 from wmm_control.nodes.reference_node import ReferenceNode
 from wmm_control.nodes.ros_params import to_overrides
 from wmm_control.nodes.spin import make_executor
+from wmm_control.protocol import ECHO_WIDTH
 from wmm_control.scenario import load_scenario
 
 pytestmark = pytest.mark.timeout(60)
@@ -28,7 +29,10 @@ MS = 1_000_000
 
 
 class ScriptedSim:
-    """A test node in place of the sim: publishes given states and clocks, records the commands."""
+    """A test node in place of the sim: publishes given states and clocks, records the commands
+    (/wmm_controller/joint_commands): ``commands`` the efforts, ``stamps`` their header stamps [ns],
+    ``echoes`` their header.frame_id; ``seqs[t_ns]`` the sequence numbers of the /joint_states messages of t
+    (the publisher numbers its samples 1, 2, 3, …)."""
 
     def __init__(self, ctx, controller_overrides=()):
         scn = load_scenario(CONFIG, list(controller_overrides))
@@ -43,15 +47,26 @@ class ScriptedSim:
         self.odom = self.node.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
         self.clock = self.node.create_publisher(Clock, qos.CLOCK, qos.CLOCK_QOS)
         self.ref = self.node.create_publisher(JointTrajectory, qos.REFERENCE, qos.REFERENCE_QOS)
-        self.commands = []
-        self.node.create_subscription(Float64MultiArray, qos.COMMANDS,
-                                      lambda b: self.commands.append(read_float64_array(b).copy()),
-                                      qos.COMMAND_QOS, raw=True)
+        self.commands, self.stamps, self.echoes, self.names = [], [], [], []
+        self.seqs: dict[int, list[int]] = {}
+        self._js_count = 0
+        self.node.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_command, qos.COMMAND_QOS, raw=True)
         self.executor = make_executor(ctx)
         for n in (self.node, self.controller, self.reference):
             self.executor.add_node(n)
         assert self.spin_until(lambda: self.js.get_subscription_count() and self.odom.get_subscription_count()
                                and self.controller.window is not None)
+
+    def _on_command(self, buf):
+        t_ns, frame_id, names, effort = read_joint_command(buf)
+        self.stamps.append(t_ns)
+        self.echoes.append(frame_id)
+        self.names.append(names)
+        self.commands.append(effort.copy())
+
+    def echo(self, t_ns, i=-1):
+        """The header.frame_id answering the ``i``-th /joint_states message of t (20 digits)."""
+        return f"{self.seqs[t_ns][i]:0{ECHO_WIDTH}d}"
 
     def spin_until(self, done, timeout=10.0):
         import time
@@ -66,6 +81,8 @@ class ScriptedSim:
         q = self.q0 if q is None else q
         v = self.v0 if v is None else v
         js_b, odom_b = self.encoder.encode(t_ns, q, v, [0.0, 0.0], [0.0, 0.0], None)
+        self._js_count += 1
+        self.seqs.setdefault(t_ns, []).append(self._js_count)
         self.js.publish(js if js is not None else js_b)
         self.odom.publish(odom if odom is not None else odom_b)
 
@@ -91,7 +108,9 @@ def bad_odom(t_ns, **fields):
 
 def test_bad_states_get_zero_effort_and_every_state_one_command(context):
     """NaN pose, a missing joint, an infinite twist: zero effort for that state (never NaN), the reason
-    counted, the law not advanced; the good states around them are controlled normally."""
+    counted, the law not advanced; the good states around them are controlled normally. Every state gets
+    exactly one command, stamped with that state, echoing the sequence number of its /joint_states message
+    and naming the controller's actuators."""
     sim = ScriptedSim(context)
     try:
         js_missing = JointState(name=["wheel_left", "wheel_right", "arm_joint1"])
@@ -109,6 +128,9 @@ def test_bad_states_get_zero_effort_and_every_state_one_command(context):
             assert sim.spin_until(lambda: len(sim.commands) == k + 1), f"state {k} not answered"
         sim.spin_until(lambda: False, 0.2)
         assert len(sim.commands) == len(script)  # exactly one command per state
+        assert sim.stamps == [step["t_ns"] for step in script]
+        assert sim.echoes == [sim.echo(step["t_ns"]) for step in script] == [f"{k:020d}" for k in range(1, 6)]
+        assert all(names == sim.controller.actuators for names in sim.names)
         cmds = np.array(sim.commands)
         assert np.all(np.isfinite(cmds))
         assert np.all(cmds[1:4] == 0.0) and np.all(np.abs(cmds[[0, 4]]) > 0)
@@ -119,15 +141,21 @@ def test_bad_states_get_zero_effort_and_every_state_one_command(context):
 
 
 def test_bad_reference_is_refused_and_a_late_one_is_waited_for(context):
-    """A non-finite window is refused (the old one stays); a state beyond the window waits for the next
-    window, then is answered; a newer state supersedes a waiting one with zero effort, in order."""
+    """A non-finite window from the reference node is refused (the old one stays), and so is a valid window
+    from another publisher (foreign_publisher: the controller pairs with one); a state beyond the window waits
+    for the next window, then is answered (stamped with it); a newer state supersedes a waiting one, which is
+    never answered (the sim has moved on); the newer one waits in turn and is answered once a window covers it."""
     sim = ScriptedSim(context)
     try:
         window = sim.controller.window
         names = sim.controller.outputs
         nan = np.full((3, 4), np.nan)
-        sim.ref.publish(reference_message(names, 0, [0, MS, 2 * MS], nan, nan, nan))
+        sim.reference._pub.publish(reference_message(names, 0, [0, MS, 2 * MS], nan, nan, nan))
         assert sim.spin_until(lambda: sim.controller.rejected.get("reference_nonfinite") == 1)
+        assert sim.controller.window is window
+        ok = sim.reference.trajectory.sample_many(np.array([0.0, 1e-3, 2e-3]))
+        sim.ref.publish(reference_message(names, 0, [0, MS, 2 * MS], *ok))  # a valid window, another writer
+        assert sim.spin_until(lambda: sim.controller.rejected.get("foreign_publisher") == 1)
         assert sim.controller.window is window
         far = 20_000 * MS  # 20 s: beyond the reference's current window [0, 0.5 s]
         sim.send(far)
@@ -136,20 +164,32 @@ def test_bad_reference_is_refused_and_a_late_one_is_waited_for(context):
         sim.tick_clock(far)  # the reference node's clock moves: it publishes a window from 20 s
         assert sim.spin_until(lambda: len(sim.commands) == 1)
         assert np.all(np.abs(sim.commands[0]) > 0)
+        assert sim.stamps == [far] and sim.echoes == [sim.echo(far)]
         sim.send(40_000 * MS)  # waits again ...
         sim.spin_until(lambda: False, 0.2)
-        sim.send(40_001 * MS)  # ... and is superseded: answered with zero, then this one waits
+        assert sim.controller._pending_ns == 40_000 * MS and sim.controller.events.get("reference_wait") == 2
+        sim.send(40_001 * MS)  # ... and is superseded (never answered): this one waits
+        assert sim.spin_until(lambda: sim.controller.events.get("superseded_state") == 1)
+        sim.spin_until(lambda: False, 0.2)
+        assert len(sim.commands) == 1 and sim.controller._pending_ns == 40_001 * MS
+        sim.tick_clock(40_001 * MS)  # a window from 40.001 s covers it
         assert sim.spin_until(lambda: len(sim.commands) == 2)
-        assert np.all(sim.commands[1] == 0.0) and sim.controller.events.get("superseded_state") == 1
+        assert sim.stamps == [far, 40_001 * MS] and sim.echoes[1] == sim.echo(40_001 * MS)
+        assert np.all(np.abs(sim.commands[1]) > 0) and sim.controller._pending_ns is None
+        sim.spin_until(lambda: False, 0.2)
+        assert len(sim.commands) == 2  # the superseded state of 40 s: no answer, ever
     finally:
         sim.close()
 
 
 def test_realtime_controller_zeroes_effort_on_stale_state(context):
-    """Realtime mode: the law runs on the sim-time timer with the latest state while it is fresh, and the
-    output is zero (flagged stale) once that state is older than state_timeout."""
+    """Realtime mode: nothing is published before the first law tick; the law runs on the sim-time timer
+    with the latest state while it is fresh, and the output is zero (flagged stale, still stamped with
+    that state) once that state is older than state_timeout."""
     sim = ScriptedSim(context, ["controller.mode=realtime", "controller.state_timeout=0.05"])
     try:
+        sim.spin_until(lambda: False, 0.2)
+        assert sim.commands == []  # nothing before the first law tick (there is no state yet)
         sim.send(0)
         sim.tick_clock(0)
         sim.spin_until(lambda: sim.controller._state_ns is not None)
@@ -166,5 +206,6 @@ def test_realtime_controller_zeroes_effort_on_stale_state(context):
         sim.spin_until(lambda: False, 0.1)
         assert np.all(np.array(sim.commands[-5:]) == 0.0)
         assert sim.controller.events.get("stale_state", 0) > 0
+        assert set(sim.stamps) == {0} and set(sim.echoes) == {sim.echo(0)}  # all answer the state of t = 0
     finally:
         sim.close()

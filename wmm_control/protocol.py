@@ -11,12 +11,19 @@ Every node applies the same rules (docs/protocol.md is the contract in prose):
   continue that writer's numbering (``last < seq <= last + max_gap``; ``max_gap`` 1 on a deep reliable
   reader, which sees every sample, larger on a depth-1 reader, which skips). A message that does not is
   ``foreign_publisher``. A partner silent for ``timeout_s`` of wall time is given up: the next message
-  pairs anew (a restarted node, a paused run).
+  pairs anew (a restarted node, a paused run). Where the content can tell (the sim's commands), a message
+  moves the partner on only once its content is accepted (:meth:`Partner.check`, :meth:`Partner.accept`),
+  with a window of a few numbers: another writer whose numbering sweeps through the window (a burst) is
+  refused for its content and never takes the partner's place.
 - **Lockstep answers** (:class:`PendingState`): the sim publishes the state of t_k and steps only on the
   command that answers it: ``header.stamp`` = t_k, ``name`` = the actuators, and ``header.frame_id`` = the
-  publication sequence number of a ``joint_states`` message of t_k (the echo), which only a reader of that
-  state knows. A wrong, late or duplicate answer is refused and never consumed; the sim re-offers the
-  pending state (publishes it again) while it waits, so a restarted controller picks the run up.
+  publication sequence number of a ``joint_states`` message of t_k (the echo), which the message's content
+  does not carry: a writer that copies stamps and frame ids cannot forge it. A wrong, late or duplicate
+  answer is refused and never consumed (and does not move the partner on); the sim re-offers the pending
+  state (publishes it again) while it waits, so a restarted controller picks the run up.
+- **The limit**: a writer that reads the sequence numbers in the message info of the states and numbers its
+  own commands into the partner's window can still pass for the partner: without DDS-Security (these
+  wheels have none) nothing in-band proves who wrote a sample.
 - **Rate-limited logs** (:func:`log_due`): the 1st, 2nd, 4th, 8th, … occurrence of a reason is logged.
 """
 
@@ -142,19 +149,27 @@ class Partner:
         """Whether the partner has been silent for longer than ``timeout_s``."""
         return self.last is None or now_s - self.last_s > self.timeout_s
 
-    def admit(self, seq: int | None, now_s: float) -> bool:
-        """Accept a message with sequence number ``seq`` at ``now_s`` [s, wall]? None (no sequence numbers,
-        e.g. a handler called directly) is accepted without pairing."""
+    def check(self, seq: int | None, now_s: float) -> bool:
+        """Whether a message numbered ``seq`` may come from the partner (or may pair: first message, partner
+        silent), without taking it; :meth:`accept` then moves the partner on. None is always possible."""
+        if seq is None or self.last is None:
+            return True
+        return self.last < seq <= self.last + self.max_gap or self.silent(now_s)
+
+    def accept(self, seq: int | None, now_s: float) -> None:
+        """Take the message numbered ``seq`` as the partner's (after :meth:`check`)."""
         if seq is None:
-            return True
-        last = self.last
-        if last is not None and last < seq <= last + self.max_gap:
-            self.last, self.last_s = seq, now_s
-            return True
-        if last is not None and not self.silent(now_s):
+            return
+        if self.last is None or not self.last < seq <= self.last + self.max_gap:
+            self.pairings += 1  # first message, or a new partner after a silence
+        self.last, self.last_s = seq, now_s
+
+    def admit(self, seq: int | None, now_s: float) -> bool:
+        """:meth:`check` and, when it passes, :meth:`accept`: for streams where the sequence number alone
+        decides. None (no sequence numbers, e.g. a handler called directly) is accepted without pairing."""
+        if not self.check(seq, now_s):
             return False
-        self.last, self.last_s = seq, now_s  # first message, or the partner went silent: pair with this one
-        self.pairings += 1
+        self.accept(seq, now_s)
         return True
 
 

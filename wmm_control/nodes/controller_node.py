@@ -255,11 +255,11 @@ class ControllerNode(Node):
         if self._sim_timer is not None:  # the state of t_k says sim time reached t_k: tick now if due
             self._sim_timer.on_state(t_ns)
 
-    def _now_ns(self) -> int:
-        """The time a window must cover: the state waiting for it, else the latest state (0 before any)."""
+    def _due_ns(self) -> int:
+        """The time a window must cover: the state waiting for it, else the next tick (0 before any state)."""
         if self._pending_ns is not None:
             return self._pending_ns
-        return self._state_ns if self._state_ns is not None else 0
+        return self._state_ns + self._period_ns if self._state_ns is not None else 0
 
     def _on_reference(self, raw: bytes, info: dict | None) -> None:
         if not self._ref_partner.admit(_seq(info), time.monotonic()):
@@ -274,7 +274,7 @@ class ControllerNode(Node):
         if reason:
             self._reject(reason)
             return
-        t = self._now_ns()
+        t = self._due_ns()
         if not window.covers(t) and self.window is not None and self.window.covers(t):
             self._reject(Reason.REFERENCE_NOT_COVERING)  # never replaces a window that covers now
             return

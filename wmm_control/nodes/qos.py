@@ -11,10 +11,13 @@
 - /clock: RELIABLE, KEEP_LAST 1000, TRANSIENT_LOCAL (as the state, for the recorder; rclpy's own /clock
   subscription is BEST_EFFORT VOLATILE depth 1 and matches). Transient local so that a node started while
   lockstep sim time stands still (a restarted reference node) learns the current time at once:
-  ``CLOCK_READER_QOS`` (depth 1, transient local) is how the nodes read it.
+  ``CLOCK_READER_QOS`` (depth 100, transient local) is how the polling nodes read it.
 - realtime: the controller's state readers are ``STATE_READER_REALTIME_QOS`` (KEEP_LAST 1): it works on the
   newest state and never through a backlog.
-- /wmm_controller/joint_commands: as the commands (the sim's lockstep reader must see every answer).
+- /wmm_controller/joint_commands: as the commands. The sim reads both command topics KEEP_ALL
+  (``COMMAND_READER_QOS``): a burst from another writer is back-pressured (reliable flow control) instead of
+  pushing samples out of a KEEP_LAST history unseen, so every message is taken, checked and counted, and
+  the partner's answer is delayed at worst, never dropped.
 - /diagnostics: RELIABLE, KEEP_LAST 10 (about 1 Hz per node).
 
 The recorder (wmm_control.bag.topics) offers and requests the same profiles; keep the two consistent.
@@ -28,7 +31,7 @@ from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_C
                                 RECORDED_DEPTH, REFERENCE)
 
 __all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
-           "STATE_QOS", "STATE_READER_REALTIME_QOS", "COMMAND_QOS", "INTERNALS_QOS", "REFERENCE_QOS", "CLOCK_QOS",
+           "STATE_QOS", "STATE_READER_REALTIME_QOS", "COMMAND_QOS", "COMMAND_READER_QOS", "INTERNALS_QOS", "REFERENCE_QOS", "CLOCK_QOS",
            "CLOCK_READER_QOS", "DIAGNOSTICS_QOS", "SIM_STREAMS", "STACK_STREAMS"]
 
 
@@ -45,8 +48,10 @@ def _reliable(depth: int, transient_local: bool = False) -> QoSProfile:
 STATE_QOS = _reliable(RECORDED_DEPTH)
 STATE_READER_REALTIME_QOS = _reliable(1)
 COMMAND_QOS = _reliable(RECORDED_DEPTH)
+COMMAND_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.VOLATILE)
 INTERNALS_QOS = _reliable(RECORDED_DEPTH)
 REFERENCE_QOS = _reliable(1, transient_local=True)
 CLOCK_QOS = _reliable(RECORDED_DEPTH, transient_local=True)
-CLOCK_READER_QOS = _reliable(1, transient_local=True)
+CLOCK_READER_QOS = _reliable(100, transient_local=True)  # polled: every sample checked, the newest kept
 DIAGNOSTICS_QOS = _reliable(10)

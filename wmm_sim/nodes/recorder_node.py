@@ -46,6 +46,7 @@ from wmm_control.bag.writer import BagWriter, SimClockStamper
 from wmm_control.errors import ConfigError
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
+from wmm_control.protocol import Partner
 from wmm_control.scenario import nest
 
 __all__ = ["RecorderNode", "RECORDER_PARAMS", "main", "bag_name"]
@@ -76,6 +77,11 @@ RECORDER_PARAMS = [
 
 _SEQ_CHECKED = {"/clock", "/joint_states", "/odom", "/wmm_controller/commands", "/wmm_controller/joint_commands",
                 "/wmm_controller/internals"}
+# The experiment's own streams: a message from another writer than the one paired with (protocol.Partner) is
+# not recorded (a second sim, a rogue); on the command topics it is recorded (the analysis does not use it).
+_PARTNERED = {"/clock", "/joint_states", "/odom", "/wmm_controller/internals"}
+PARTNER_WINDOW = 10_000  # sequence numbers: a gap up to this is a loss of the partner's, beyond it another writer
+PARTNER_TIMEOUT_S = 2.0  # [s, wall] a writer silent this long is given up (a restarted node pairs anew)
 
 
 def bag_name(scenario: str, when: datetime.datetime | None = None) -> str:
@@ -143,8 +149,9 @@ class RecorderNode(Node):
         self._types: dict[str, str] = {}
         self._stamped: set[str] = set()
         self._tol_ns = int(self.p["stamp_tolerance_s"] * 1e9)
-        self._last_seq: dict[str, int] = {}
+        self._partners: dict[str, Partner] = {}
         self.lost: dict[str, int] = {}
+        self.foreign: dict[str, int] = {}
         self.refused: dict[str, int] = {}
         self.received = 0
         self.cutoff_src_ns: int | None = None  # set on a stop request: later messages are not recorded
@@ -215,15 +222,28 @@ class RecorderNode(Node):
             conn = self.bag.add_topic(topic, self._types[topic], offered_qos=offered)
         return conn
 
-    def _check_seq(self, topic: str, info: dict) -> None:
+    def _check_seq(self, topic: str, info: dict) -> bool:
+        """Count the paired writer's sequence gaps (losses); False for a message of another writer on one of the
+        experiment's streams (not recorded, counted in custom_data['wmm.foreign'])."""
         seq = info.get("publication_sequence_number")
         if seq is None or topic not in _SEQ_CHECKED:
-            return
-        last = self._last_seq.get(topic)
-        if last is not None and seq > last + 1:
+            return True
+        partner = self._partners.get(topic)
+        if partner is None:
+            partner = self._partners[topic] = Partner(max_gap=PARTNER_WINDOW, timeout_s=PARTNER_TIMEOUT_S)
+        now = time.monotonic()
+        if not partner.check(seq, now):
+            self.foreign[topic] = self.foreign.get(topic, 0) + 1
+            if self.foreign[topic] & (self.foreign[topic] - 1) == 0:
+                self.get_logger().warning(f"{topic}: a message of another publisher "
+                                          f"({self.foreign[topic]} so far)")
+            return topic not in _PARTNERED
+        last = partner.last
+        if last is not None and last + 1 < seq <= last + PARTNER_WINDOW:
             self.lost[topic] = self.lost.get(topic, 0) + seq - last - 1
             self.get_logger().error(f"{topic}: {seq - last - 1} message(s) lost before #{seq}")
-        self._last_seq[topic] = seq
+        partner.accept(seq, now)
+        return True
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
         """One received message: stamp it on sim time, store it (a /clock message also advances the timeline)."""
@@ -232,7 +252,8 @@ class RecorderNode(Node):
             self.after_cutoff += 1  # published after the stop request: not recorded
             return
         self.received += 1
-        self._check_seq(topic, info)
+        if not self._check_seq(topic, info):
+            return
         if topic == CLOCK:
             t = valid_clock_ns(data)
             if t is None:
@@ -338,6 +359,7 @@ class RecorderNode(Node):
             self.bag.set_custom_data("wmm.sim_time_s", repr([first[1] * 1e-9, last[1] * 1e-9]))
         self.bag.set_custom_data("wmm.lost", json.dumps(self.lost))
         self.bag.set_custom_data("wmm.refused", json.dumps(self.refused))
+        self.bag.set_custom_data("wmm.foreign", json.dumps(self.foreign))
         missing = sorted(set(self._param_clients) - set(self._params))
         if missing:
             self.get_logger().warn(f"parameters of {', '.join(missing)} not fetched (node not running?)")

@@ -68,6 +68,7 @@ REALTIME_PRIORITY = 20  # realtime: SCHED_FIFO priority of the stepping thread, 
 REALTIME_SWITCH_INTERVAL_S = 2e-4  # realtime: the GIL hand-over interval (CPython's default 5 ms > dt)
 START_SETTLE_S = 0.3  # [s, wall] the start condition must hold this long (discovery settles: a second sim shows)
 COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is given up (a restarted one pairs)
+COMMAND_WINDOW = 64  # the partner's next sequence numbers a stamped command may carry (protocol.Partner)
 STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN on /diagnostics
 
 
@@ -106,7 +107,7 @@ class SimNode(Node):
         self._pending = PendingState()  # lockstep (and the realtime start): the state waiting for its answer
         self._js_seq = 0  # joint_states messages published = the sequence number of the last one
         self._state_bytes: tuple[bytes, bytes] | None = None  # the last state published (for re-offers)
-        self._jcmd_partner = Partner(max_gap=1, timeout_s=COMMAND_PARTNER_TIMEOUT_S)  # deep readers: every sample
+        self._jcmd_partner = Partner(max_gap=COMMAND_WINDOW, timeout_s=COMMAND_PARTNER_TIMEOUT_S)
         self._array_partner = Partner(max_gap=1, timeout_s=COMMAND_PARTNER_TIMEOUT_S)
         self._ready_since: float | None = None
         self.clock_error = ""
@@ -117,9 +118,9 @@ class SimNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
         self._cmd_group = HotCallbackGroup()
         self._jcmd_sub = self.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_joint_command,
-                                                  qos.COMMAND_QOS, raw=True, callback_group=self._cmd_group)
-        self._cmd_sub = self.create_subscription(Float64MultiArray, qos.COMMANDS, self._on_command, qos.COMMAND_QOS,
-                                                 raw=True, callback_group=self._cmd_group)
+                                                  qos.COMMAND_READER_QOS, raw=True, callback_group=self._cmd_group)
+        self._cmd_sub = self.create_subscription(Float64MultiArray, qos.COMMANDS, self._on_command,
+                                                 qos.COMMAND_READER_QOS, raw=True, callback_group=self._cmd_group)
         # lockstep: the commands are served by nodes.spin.HotLoop under `ros2 run`; realtime: by the
         # stepping thread itself, at each step (nodes.spin.drain)
         self.hot_subscriptions = [self._jcmd_sub, self._cmd_sub] if self.mode == "lockstep" else []
@@ -316,8 +317,19 @@ class SimNode(Node):
         self.get_logger().info(f"finished: {self.k} steps ({self.k * self.plant.dt:.3f} s sim) in {wall:.2f} s "
                                f"wall, {self.k / max(wall, 1e-9):.0f} steps/s")
         self._publish_extra_metrics()
+        self._publish_last_diagnostics()
         if not self.finished.done():
             self.finished.set_result(self.exit_code == 0)
+
+    def _publish_last_diagnostics(self) -> None:
+        """The final counts on /diagnostics (the 1 Hz report may be up to a second old at the end)."""
+        from rclpy.duration import Duration
+
+        try:
+            self.publish_diagnostics()
+            self._diag_pub.wait_for_all_acked(Duration(seconds=1))
+        except Exception as err:  # noqa: BLE001 - the context going away at shutdown
+            self.get_logger().debug(f"last /diagnostics not published: {err}")
 
     def _publish_plant_error(self, what: str) -> None:
         """The reason the run stopped, as an ERROR status on /diagnostics (so that the bag says why)."""
@@ -352,8 +364,11 @@ class SimNode(Node):
 
     def _on_joint_command(self, msg: bytes, info: dict | None) -> None:
         """wmm_controller/joint_commands: lockstep steps on the answer to the pending state, and nothing else;
-        realtime keeps the newest (the first answer to t = 0 starts the run)."""
-        if not self._jcmd_partner.admit(_seq(info), time.monotonic()):
+        realtime keeps the newest (the first answer to t = 0 starts the run). The partner moves on only with a
+        command whose content is accepted (a foreign burst through its numbering never takes its place)."""
+        seq, now = _seq(info), time.monotonic()
+        partner = self._jcmd_partner
+        if not partner.check(seq, now):
             self._log_rejected(Reason.FOREIGN_PUBLISHER)
             return
         dec = self._jdecoder
@@ -368,18 +383,16 @@ class SimNode(Node):
             if dec.stamp_ns > self.k * self.dt_ns:
                 self._log_rejected(Reason.COMMAND_FUTURE)
                 return
+            partner.accept(seq, now)
             with self._lock:
                 self._cmd[:] = dec.tau
                 self._cmd_wall = time.monotonic()
             return
         reason = self._pending.answer(dec.stamp_ns, dec.echo)
-        if reason:
-            if reason is Reason.COMMAND_NOT_PENDING and self._pending.stamp_ns is not None \
-                    and dec.stamp_ns < self._pending.stamp_ns and self._jcmd_partner.paired:
-                self.events.add("late_answer")  # the partner answering a re-offer already answered
-            else:
-                self._log_rejected(reason)
+        if reason:  # (also the controller's second answer to a re-offered state: never consumed)
+            self._log_rejected(reason)
             return
+        partner.accept(seq, now)
         self._pending.clear()
         if self.mode == "realtime":  # the answer to t = 0: the run starts with it
             self._cmd[:] = dec.tau

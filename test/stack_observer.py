@@ -38,7 +38,7 @@ class Observer:
     """The newest /diagnostics values per node (``values[node]`` = {key: value}, ``levels[node]``), the newest
     /clock time (``sim_ns``) and every internals row (``rows``: (t_ns, values); names in ``signal_names``)."""
 
-    def __init__(self, name: str = "test_observer") -> None:
+    def __init__(self, name: str = "test_observer", *, clock: bool = True) -> None:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node(name, context=self.context)
@@ -51,9 +51,11 @@ class Observer:
         self.rows: list[tuple[int, tuple[float, ...]]] = []
         self._reader = JointStateReader()
         self.node.create_subscription(DiagnosticArray, qos.DIAGNOSTICS, self._on_diag, 100)
-        self.node.create_subscription(Clock, qos.CLOCK, self._on_clock,
-                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-        self.node.create_subscription(JointState, qos.INTERNALS, self._on_internals, qos.INTERNALS_QOS, raw=True)
+        if clock:  # (a callback per step: leave it out where the observer must keep up with every internals row)
+            self.node.create_subscription(Clock, qos.CLOCK, self._on_clock,
+                                          QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.internals = self.node.create_subscription(JointState, qos.INTERNALS, self._on_internals,
+                                                       qos.INTERNALS_QOS, raw=True)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -68,6 +70,7 @@ class Observer:
     def _on_internals(self, buf: bytes) -> None:
         t_ns, pos, _, _ = self._reader.read(buf)
         self.rows.append((t_ns, pos))
+        self.sim_ns = max(self.sim_ns, t_ns)
 
     @property
     def signal_names(self) -> list[str]:

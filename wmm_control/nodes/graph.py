@@ -19,10 +19,9 @@ def clock_publishers(node: Node) -> list[str]:
     return sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
 
 
-def clock_error(node: Node, *, own: bool = False) -> str:
-    """'' when at most one sim publishes /clock (``own``: this node is one of them), else the ERROR text."""
+def clock_error(node: Node) -> str:
+    """'' when at most one node publishes /clock, else the ERROR text naming them (two sims share a name)."""
     pubs = clock_publishers(node)
     if len(pubs) <= 1:
         return ""
-    others = [p for p in pubs if p != node.get_fully_qualified_name()] if own else pubs
-    return f"{len(pubs)} publishers of /clock ({', '.join(others)}): more than one sim on this domain"
+    return f"{len(pubs)} publishers of /clock ({', '.join(pubs)}): more than one sim on this domain"

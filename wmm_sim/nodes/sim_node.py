@@ -66,7 +66,8 @@ DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
 REALTIME_MAX_LAG_PERIODS = 5  # realtime: a step later than this many periods resynchronises the deadline
 REALTIME_PRIORITY = 20  # realtime: SCHED_FIFO priority of the stepping thread, where the OS permits it
 REALTIME_SWITCH_INTERVAL_S = 2e-4  # realtime: the GIL hand-over interval (CPython's default 5 ms > dt)
-START_SETTLE_S = 0.3  # [s, wall] the start condition must hold this long (discovery settles: a second sim shows)
+START_SETTLE_S = 0.5  # [s, wall] the start condition must hold this long (discovery settles: a second sim shows)
+GIVE_WAY_CHECK_S = 0.25  # [s, wall] until its first step, a sim looks this often for another /clock publisher
 COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is given up (a restarted one pairs)
 COMMAND_WINDOW = 64  # the partner's next sequence numbers a stamped command may carry (protocol.Partner)
 STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN on /diagnostics
@@ -110,6 +111,7 @@ class SimNode(Node):
         self._jcmd_partner = Partner(max_gap=COMMAND_WINDOW, timeout_s=COMMAND_PARTNER_TIMEOUT_S)
         self._array_partner = Partner(max_gap=1, timeout_s=COMMAND_PARTNER_TIMEOUT_S)
         self._ready_since: float | None = None
+        self._give_way_check_s = 0.0
         self.clock_error = ""
 
         self._clock_pub = self.create_publisher(ClockMsg, qos.CLOCK, qos.CLOCK_QOS)
@@ -188,7 +190,7 @@ class SimNode(Node):
         else:
             self._ready_since = None
         if not missing:
-            self.clock_error = clock_error(self, own=True)
+            self.clock_error = clock_error(self)
             if self.clock_error:
                 self._refuse_start(self.clock_error)
                 return
@@ -214,6 +216,7 @@ class SimNode(Node):
     def _refuse_start(self, why: str) -> None:
         """Another sim runs on this domain: never step (ERROR, exit 1)."""
         self._handshake_timer.cancel()
+        self._pending.clear()
         self.get_logger().error(f"{why}: refusing to start")
         self.exit_code = 1
         stamp = TimeMsg()
@@ -280,10 +283,18 @@ class SimNode(Node):
 
     def _reoffer(self) -> None:
         """Steady timer: publish the pending state again when its answer is overdue (a restarted controller,
-        a lost answer); the controller answers a re-offer of a state it answered with the same command."""
+        a lost answer); the controller answers a re-offer of a state it answered with the same command.
+        Until its first step, the sim also gives way to another sim it discovers late (never steps)."""
         pend = self._pending
         if not pend.waiting or self._state_bytes is None or self.finished.done():
             return
+        now = time.monotonic()
+        if self.k == 0 and now - self._give_way_check_s >= GIVE_WAY_CHECK_S:
+            self._give_way_check_s = now
+            self.clock_error = clock_error(self)
+            if self.clock_error:
+                self._refuse_start(self.clock_error)
+                return
         if time.monotonic() - pend.offered_s >= self.params.values["reoffer_period"]:
             self.events.add("reoffers")
             self._offer(pend.stamp_ns, *self._state_bytes)
@@ -547,7 +558,7 @@ class SimNode(Node):
         pend = self._pending
         waited = now - pend.since_s if pend.waiting else 0.0
         if self.started or not self._waiting_for:
-            self.clock_error = clock_error(self, own=True)
+            self.clock_error = clock_error(self)
         values = [("mode", self.mode), ("plant", self.plant.name), ("sim_time_s", f"{t:.6f}"),
                   ("steps", str(self.k)), ("realtime_factor", f"{rtf:.3f}"), ("paused", str(self.paused)),
                   ("waiting_for", self._waiting_for), ("watchdog_active", str(self.watchdog_active)),

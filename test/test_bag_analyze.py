@@ -1,5 +1,7 @@
 """Analysis without DDS: a bag written as the nodes write it (ROS interface contract) from a headless run must
-give back that run's time series and metrics; figures are produced from bags and from `wmm run` output."""
+give back that run's time series and metrics; figures are produced from bags and from `wmm run` output. Bags
+of protocol v2 carry the stamped commands (/wmm_controller/joint_commands, counted by the stamps answered);
+older bags carry Float64MultiArray commands (/wmm_controller/commands) and must still analyse."""
 
 import json
 import math
@@ -42,8 +44,13 @@ def _header(t_ns, frame=""):
     return T["std_msgs/msg/Header"](_time(t_ns), frame)
 
 
-def write_stack_bag(path, scn, exp, ts, metrics, *, params=True):
-    """The bag the stack would record for this run: /clock, /joint_states, /odom, commands, internals."""
+def write_stack_bag(path, scn, exp, ts, metrics, *, params=True, commands="joint_commands", answers=None):
+    """The bag the stack would record for this run: /clock, /joint_states, /odom, commands, internals.
+
+    ``commands``: "joint_commands" (protocol v2: sensor_msgs/JointState stamped with the state answered, the
+    echo of its /joint_states sequence number in frame_id) or "array" (a bag from before it:
+    Float64MultiArray on /wmm_controller/commands). ``answers[k]``: how many commands answer the state k
+    (default 1; 2 = the answer to a re-offer repeated, 0 = unanswered)."""
     desc = load_description(scn.sim["model.description"])
     outputs, actuators = exp.nominal.outputs.output_names, list(desc.actuators)
     names = internal_names(outputs, actuators, ts["alpha"].shape[1])
@@ -51,8 +58,9 @@ def write_stack_bag(path, scn, exp, ts, metrics, *, params=True):
     eff_idx = [joints.index(j) for j in desc.actuator_joints]
     m, nw = desc.platform.m, len(desc.wheels)
     w = BagWriter(path)
+    cmd_topic = {"joint_commands": "/wmm_controller/joint_commands", "array": "/wmm_controller/commands"}[commands]
     conn = {t: w.add_topic(t, STACK_TOPICS[t].msgtype, offered_qos=[STACK_TOPICS[t].qos]) for t in
-            ("/clock", "/joint_states", "/odom", "/wmm_controller/commands", "/wmm_controller/internals")}
+            ("/clock", "/joint_states", "/odom", cmd_topic, "/wmm_controller/internals")}
     dt_ns = int(round(scn.sim["dt"] * 1e9))
     for k in range(len(ts["t"])):
         t_ns = k * dt_ns
@@ -77,9 +85,16 @@ def write_stack_bag(path, scn, exp, ts, metrics, *, params=True):
                                             T["geometry_msgs/msg/Twist"](V3(u[0], u[1], 0.0), V3(0.0, 0.0, u[2])),
                                             np.zeros(36)))
         w.write(conn["/odom"], t_ns, bytes(TS.serialize_cdr(od, "nav_msgs/msg/Odometry")))
-        lay = T["std_msgs/msg/MultiArrayLayout"]([T["std_msgs/msg/MultiArrayDimension"]("actuators", 4, 4)], 0)
-        cmd = T["std_msgs/msg/Float64MultiArray"](lay, ts["tau"][k].copy())
-        w.write(conn["/wmm_controller/commands"], t_ns, bytes(TS.serialize_cdr(cmd, "std_msgs/msg/Float64MultiArray")))
+        if commands == "array":
+            lay = T["std_msgs/msg/MultiArrayLayout"]([T["std_msgs/msg/MultiArrayDimension"]("actuators", 4, 4)], 0)
+            cmd = T["std_msgs/msg/Float64MultiArray"](lay, ts["tau"][k].copy())
+            raw = bytes(TS.serialize_cdr(cmd, "std_msgs/msg/Float64MultiArray"))
+        else:
+            cmd = T["sensor_msgs/msg/JointState"](_header(t_ns, f"{k + 1:020d}"), actuators, np.zeros(0), np.zeros(0),
+                                                  ts["tau"][k].copy())
+            raw = bytes(TS.serialize_cdr(cmd, "sensor_msgs/msg/JointState"))
+        for _ in range(1 if answers is None else answers[k]):
+            w.write(conn[cmd_topic], t_ns, raw)
         vals = np.concatenate([ts[s][k] for s in ("y", "y_d", "e", "mu", "eps", "z", "tau_cmd", "tau")]
                               + [[ts["W_norm"][k], ts["V_norm"][k]], ts["alpha"][k], [1.0, 0.0]])
         internals = T["sensor_msgs/msg/JointState"](_header(t_ns), names, vals, np.zeros(0), np.zeros(0))
@@ -91,12 +106,15 @@ def write_stack_bag(path, scn, exp, ts, metrics, *, params=True):
     w.close()
 
 
-def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headless):
+@pytest.mark.parametrize("commands", ["joint_commands", "array"])
+def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headless, commands):
     """read → every time series of `wmm run` (t, y, …, tau applied, q, v) and metrics.json equal to the run's
-    (same keys; numbers to 1e-12): the reader joins internals, states and efforts as the contract says."""
+    (same keys; numbers to 1e-12): the reader joins internals, states and efforts as the contract says; one
+    command per state, stamped (protocol v2) or not (an older bag): no note."""
     scn, exp, ts, metrics = headless
-    write_stack_bag(tmp_path / "bag", scn, exp, ts, metrics)
+    write_stack_bag(tmp_path / "bag", scn, exp, ts, metrics, commands=commands)
     r = load_run(tmp_path / "bag")
+    assert r.notes == []
     for key in ts:
         assert r.ts[key].shape == ts[key].shape, key
         assert np.allclose(r.ts[key], ts[key], rtol=1e-12, atol=1e-12), key
@@ -107,6 +125,25 @@ def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headles
             assert r.metrics[key] == val, key
         else:
             assert np.allclose(r.metrics[key], val, rtol=1e-12, atol=0), key
+
+
+@pytest.mark.parametrize("commands", ["joint_commands", "array"])
+def test_commands_are_counted_per_state_answered(tmp_path, headless, commands):
+    """The reader counts the commands against the ticks: protocol v2 by the stamps answered (the repeated
+    answer to a re-offer counts once), an older bag (one command per state, unstamped) by its
+    Float64MultiArray messages; fewer than the ticks is a note naming the topic; the time series are
+    unaffected (the applied torque comes from the states)."""
+    scn, exp, ts, metrics = headless
+    n = len(ts["t"])
+    answers = [2 if k % 10 == 3 and commands == "joint_commands" else 1 for k in range(n)]  # re-offers answered
+    answers[-5:] = [0] * 5  # the last five states unanswered
+    write_stack_bag(tmp_path / "bag", scn, exp, ts, metrics, commands=commands, answers=answers)
+    assert sum(answers) > n if commands == "joint_commands" else sum(answers) == n - 5
+    r = load_run(tmp_path / "bag")
+    topic = {"joint_commands": "/wmm_controller/joint_commands", "array": "/wmm_controller/commands"}[commands]
+    assert r.notes == [f"{topic}: {n - 5} commands for {n} ticks"]
+    for key in ts:
+        assert np.allclose(r.ts[key], ts[key], rtol=1e-12, atol=1e-12), key
 
 
 def test_bag_without_parameters_needs_a_scenario(tmp_path, headless):

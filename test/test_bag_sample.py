@@ -1,4 +1,7 @@
-"""The sample bag under bags/ (2 s of the paper scenario, recorded by `wmm demo`): re-analysed, its numbers checked."""
+"""The sample bag under bags/ (2 s of the paper scenario, recorded by `wmm demo`): re-analysed, its numbers checked.
+
+It was recorded before protocol v2: its commands are Float64MultiArray on /wmm_controller/commands (no
+/wmm_controller/joint_commands), the format the reader still analyses."""
 
 import json
 from pathlib import Path
@@ -14,9 +17,10 @@ SAMPLE = Path(__file__).resolve().parents[1] / "bags" / "sample_paper_fig5_9_2s"
 def test_sample_bag_reanalysed_gives_its_metrics(tmp_path):
     """The bag alone (its recorded parameters, no config) reproduces the metrics.json stored beside it (to
     1e-12), and those numbers are the paper scenario's first 2 s: 2000 lockstep steps, no PPF violation,
-    |τ| within the 20 N m limit, errors shrinking from the whole run to the last 25 %."""
+    |τ| within the 20 N m limit, errors shrinking from the whole run to the last 25 %. An old-format bag: its
+    Float64MultiArray commands are counted (one per state, so no note)."""
     run, paths = analyze(SAMPLE / "bag", tmp_path, figures=False)
-    assert paths == []
+    assert paths == [] and run.notes == []
     stored = json.loads((SAMPLE / "metrics.json").read_text())
     got = json.loads((tmp_path / "metrics.json").read_text())
     assert set(got) == set(stored)
@@ -35,4 +39,5 @@ def test_sample_bag_reanalysed_gives_its_metrics(tmp_path):
         counts = {c.topic: c.msgcount for c in r.connections}
     for topic in ("/clock", "/joint_states", "/odom", "/wmm_controller/commands", "/wmm_controller/internals"):
         assert counts[topic] == 2000, topic  # one command per state
+    assert "/wmm_controller/joint_commands" not in counts  # recorded before protocol v2
     assert counts["/reference"] >= 1

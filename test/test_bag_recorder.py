@@ -23,7 +23,7 @@ HERE = Path(__file__).resolve().parent
 FAKE = [sys.executable, str(HERE / "bag_fake_stack.py")]
 RECORDER = str(Path(sys.executable).parent / "recorder_node")
 DT_NS = 1_000_000
-STREAMS = ["/clock", "/joint_states", "/odom", "/wmm_controller/commands", "/wmm_controller/internals"]
+STREAMS = ["/clock", "/joint_states", "/odom", "/wmm_controller/joint_commands", "/wmm_controller/internals"]
 
 
 @pytest.fixture
@@ -85,8 +85,10 @@ def stamp(msg):
 
 def test_lockstep_round_trip_every_stream_on_sim_time(tmp_path, procs):
     """300 lockstep steps → exactly 300 messages per stream, the contract's types, and each message's bag time
-    is the sim time t_k of its step (stamped messages: their stamp; commands: the state they answer);
-    the recorder ends by itself when the sim exits, with custom_data and no lost messages."""
+    is the sim time t_k of its step (stamped messages, the stamped commands of protocol v2 included: their
+    stamp, which for a command is the state it answers); the recorder ends by itself when the sim exits,
+    with custom_data and no lost messages; nobody publishes the Float64MultiArray commands, so the bag has
+    none."""
     bag, n = tmp_path / "bag", 300
     rec = recorder(procs, bag)
     ctl = start(procs, FAKE + ["controller"])
@@ -96,18 +98,20 @@ def test_lockstep_round_trip_every_stream_on_sim_time(tmp_path, procs):
     ctl.send_signal(signal.SIGINT)
     msgs, types = read(bag)
     assert types["/joint_states"] == "sensor_msgs/msg/JointState" and types["/odom"] == "nav_msgs/msg/Odometry"
-    assert types["/wmm_controller/commands"] == "std_msgs/msg/Float64MultiArray"
+    assert types["/wmm_controller/joint_commands"] == "sensor_msgs/msg/JointState"
+    assert "/wmm_controller/commands" not in msgs
     assert types["/reference"] == "trajectory_msgs/msg/JointTrajectory" and len(msgs["/reference"]) == 1
     expected = [k * DT_NS for k in range(n)]
     for topic in STREAMS:
         assert len(msgs[topic]) == n, topic
         assert sorted(t for t, _ in msgs[topic]) == expected, topic
-    for topic in ("/joint_states", "/odom", "/wmm_controller/internals"):
+    for topic in ("/joint_states", "/odom", "/wmm_controller/joint_commands", "/wmm_controller/internals"):
         assert all(t == stamp(m) for t, m in msgs[topic]), topic
     assert all(t == m.clock.sec * 10**9 + m.clock.nanosec for t, m in msgs["/clock"])
-    # the k-th command carries τ(t_k) of the stand-in controller: its bag time is t_k
-    for t, m in msgs["/wmm_controller/commands"]:
-        assert np.allclose(m.data, np.sin(t * 1e-9 + np.arange(4)), atol=1e-12)
+    # the k-th command carries τ(t_k) of the stand-in controller, for its actuators: its bag time is t_k
+    for t, m in msgs["/wmm_controller/joint_commands"]:
+        assert list(m.name) == ["wheel_right", "wheel_left", "arm_joint1", "arm_joint2"]
+        assert np.allclose(m.effort, np.sin(t * 1e-9 + np.arange(4)), atol=1e-12)
     custom = read_metadata(bag)["custom_data"]
     assert custom["wmm.scenario"] == "unit" and custom["wmm.lost"] == "{}"
     assert "wmm_sim" in custom["wmm.params"]  # parameters fetched from the (stand-in) sim's services
@@ -178,8 +182,9 @@ def test_stalled_recorder_loses_nothing(tmp_path, procs):
 
 def test_sequence_gaps_are_counted_and_stored(tmp_path):
     """In process (no peers): a gap in a publisher's DDS sequence numbers is counted per topic and lands in
-    custom_data['wmm.lost']; the stamped message gets its header stamp as bag time, the unstamped command the
-    sim time of the /clock published before it."""
+    custom_data['wmm.lost']; the stamped messages (the state, the stamped command of protocol v2) get their
+    header stamp as bag time, the unstamped Float64MultiArray command the sim time of the /clock published
+    before it."""
     import rclpy
     from rclpy.parameter import Parameter
     from rosbags.typesys import Stores, get_typestore
@@ -199,6 +204,9 @@ def test_sequence_gaps_are_counted_and_stored(tmp_path):
         js = lambda t: bytes(ts.serialize_cdr(T["sensor_msgs/msg/JointState"](
             T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](0, t), ""), ["a"], np.zeros(1), np.zeros(1),
             np.zeros(1)), "sensor_msgs/msg/JointState"))
+        jcmd = lambda t: bytes(ts.serialize_cdr(T["sensor_msgs/msg/JointState"](
+            T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](0, t), f"{t // DT_NS + 1:020d}"), ["a"],
+            np.zeros(0), np.zeros(0), np.zeros(1)), "sensor_msgs/msg/JointState"))
         lay = T["std_msgs/msg/MultiArrayLayout"]([], 0)
         cmd = bytes(ts.serialize_cdr(T["std_msgs/msg/Float64MultiArray"](lay, np.zeros(2)),
                                      "std_msgs/msg/Float64MultiArray"))
@@ -210,6 +218,8 @@ def test_sequence_gaps_are_counted_and_stored(tmp_path):
                                                              "publication_sequence_number": seq})
             node.on_message("/wmm_controller/commands", cmd, {"source_timestamp": src + 20,
                                                               "publication_sequence_number": k + 1})
+            node.on_message("/wmm_controller/joint_commands", jcmd(k * DT_NS),
+                            {"source_timestamp": src + 30, "publication_sequence_number": k + 1})
         assert node.lost == {"/clock": 2, "/joint_states": 2}
         node.finish()
     finally:
@@ -218,4 +228,5 @@ def test_sequence_gaps_are_counted_and_stored(tmp_path):
     assert json.loads(read_metadata(bag)["custom_data"]["wmm.lost"]) == {"/clock": 2, "/joint_states": 2}
     msgs, _ = read(bag)
     assert [t for t, _ in msgs["/wmm_controller/commands"]] == [k * DT_NS for k in range(4)]
+    assert [t for t, _ in msgs["/wmm_controller/joint_commands"]] == [k * DT_NS for k in range(4)]
     assert [t for t, _ in msgs["/joint_states"]] == [k * DT_NS for k in range(4)]

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.timeout(180)
 
 WMM = str(Path(sys.executable).parent / "wmm")
 CONFIG = "config/paper_fig5_9.yaml"
-STREAMS = ("/clock", "/joint_states", "/odom", "/reference", "/wmm_controller/commands",
+STREAMS = ("/clock", "/joint_states", "/odom", "/reference", "/wmm_controller/joint_commands",
            "/wmm_controller/internals")
 
 
@@ -38,8 +38,11 @@ def _processes_mentioning(text: str) -> list[int]:
 
 def test_demo_end_to_end_equals_the_headless_run(tmp_path):
     """0.5 s of the paper scenario through sim, reference, controller and recorder processes: the bag holds
-    the six streams (one command per state) and opens in rosbags; metrics.json from the bag equals `wmm run`
-    of the same scenario to 1e-6 (except wall time); the figures are written; no process is left over."""
+    the six streams and opens in rosbags: one /clock and one law tick per step, every state answered by
+    stamped commands (protocol v2) — one per offer: a state the sim offered again (its answer overdue) has
+    its answer repeated, identical —, no Float64MultiArray commands (command_array is off); metrics.json
+    from the bag equals `wmm run` of the same scenario to 1e-6 (except wall time); the figures are written;
+    no process is left over."""
     out = tmp_path / "demo"
     res = subprocess.run([WMM, "demo", "--config", CONFIG, "--duration", "0.5", "--out", str(out)],
                          capture_output=True, text=True, timeout=170)
@@ -47,9 +50,21 @@ def test_demo_end_to_end_equals_the_headless_run(tmp_path):
     assert "one command per state" in res.stdout
     with AnyReader([out / "bag"]) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
-    assert set(STREAMS) <= set(counts)
-    for topic in ("/clock", "/joint_states", "/odom", "/wmm_controller/commands", "/wmm_controller/internals"):
+        answers = {}  # stamp → the efforts of the commands answering that state
+        for c, _, raw in r.messages(connections=[c for c in r.connections
+                                                 if c.topic == "/wmm_controller/joint_commands"]):
+            m = r.deserialize(raw, c.msgtype)
+            assert list(m.name) == ["wheel_right", "wheel_left", "arm_joint1", "arm_joint2"]
+            assert len(m.header.frame_id) == 20 and m.header.frame_id.isdigit()  # the echo
+            answers.setdefault(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, []).append(m.effort.copy())
+    assert set(STREAMS) <= set(counts) and "/wmm_controller/commands" not in counts
+    for topic in ("/clock", "/wmm_controller/internals"):
         assert counts[topic] == 500, (topic, counts)
+    reoffers = counts["/joint_states"] - 500
+    assert reoffers >= 0 and counts["/odom"] == counts["/joint_states"], counts
+    assert sorted(answers) == [k * 1_000_000 for k in range(500)]  # every state answered ...
+    assert 500 <= counts["/wmm_controller/joint_commands"] <= 500 + reoffers, counts  # ... once per offer at most
+    assert all(np.array_equal(a, efforts[0]) for efforts in answers.values() for a in efforts)
     got = json.loads((out / "metrics.json").read_text())
     _, ref = run(build_experiment(load_scenario(CONFIG, ["sim.duration=0.5"])), progress=False)
     for key, val in ref.items():
@@ -88,5 +103,6 @@ def test_demo_ctrl_c_stops_everything_and_leaves_a_valid_bag(tmp_path):
         counts = {c.topic: c.msgcount for c in r.connections}
         n = sum(1 for _ in r.messages(connections=[c for c in r.connections if c.topic == "/joint_states"]))
     assert counts["/joint_states"] == n > 0
-    assert abs(counts["/wmm_controller/commands"] - n) <= 2
+    assert abs(counts["/wmm_controller/joint_commands"] - n) <= 2  # one stamped command per state offered
+    assert "/wmm_controller/commands" not in counts
     assert not os.path.exists(out / "metrics.json")  # interrupted: not analysed

@@ -17,11 +17,10 @@ from rclpy.context import Context
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import JointStateReader
+from wmm_control.nodes.cdr import JointStateReader, read_joint_command
 from wmm_control.nodes.spin import make_executor
 from wmm_control.runner import build_experiment, run
 from wmm_control.scenario import load_scenario
@@ -40,7 +39,8 @@ def start(exe, *ros_args, env=None):
 
 
 class Probe:
-    """A recorder-like node in the test process: subscribes to every stream, keeps the internals.
+    """A recorder-like node in the test process: subscribes to every stream, keeps the internals and the
+    stamped commands (``commands``: (stamp [ns], echo, names, effort)).
 
     Like the recorder it subscribes to /clock last, once DDS has matched it to a publisher on every other
     stream: the sim (``wait_for_subscribers``) then starts only when nothing can be missed.
@@ -58,10 +58,16 @@ class Probe:
             self.rows.append((t_ns, pos))
 
         self.reader = reader
-        self.subs = [self.node.create_subscription(JointState, qos.INTERNALS, on_internals, 100000, raw=True)]
+        self.commands = []
+
+        def on_command(buf):
+            t_ns, frame_id, names, effort = read_joint_command(buf)
+            self.commands.append((t_ns, frame_id, names, effort.copy()))
+
+        self.subs = [self.node.create_subscription(JointState, qos.INTERNALS, on_internals, 100000, raw=True),
+                     self.node.create_subscription(JointState, qos.JOINT_COMMANDS, on_command, 100000, raw=True)]
         for topic, typ, q in ((qos.JOINT_STATES, JointState, 100000), (qos.ODOM, Odometry, 100000),
-                              (qos.REFERENCE, JointTrajectory, qos.REFERENCE_QOS),
-                              (qos.COMMANDS, Float64MultiArray, 100000)):
+                              (qos.REFERENCE, JointTrajectory, qos.REFERENCE_QOS)):
             self.subs.append(self.node.create_subscription(typ, topic, lambda b: None, q, raw=True))
         self.clock_sub = None
         self.executor = make_executor(self.context)
@@ -86,7 +92,9 @@ class Probe:
 def test_separate_processes_complete_a_lockstep_run():
     """sim_node, controller_node and reference_node as processes: the sim waits for them (and for the
     probe, via wait_for_subscribers), runs `duration`, exits 0; the others exit 0 on Ctrl-C; the
-    internals seen by the probe are the headless run's to 1e-9."""
+    internals seen by the probe are the headless run's to 1e-9, and so are the stamped commands
+    (/wmm_controller/joint_commands): every state answered, stamped with it, by the actuators, with a
+    20-digit echo (a re-offered state's answer repeated identically)."""
     scn = load_scenario(CONFIG, [f"sim.duration={STEPS * 0.001}"])
     ts = run(build_experiment(scn), progress=False)[0]
     probe = Probe()
@@ -96,7 +104,7 @@ def test_separate_processes_complete_a_lockstep_run():
         procs["reference"] = start("reference_node")
         procs["sim"] = start("sim_node", "-p", f"duration:={STEPS * 0.001}", "-p", "wait_for_subscribers:=[wmm_probe]")
         assert probe.spin_until(lambda: procs["sim"].poll() is not None, 90.0), "the sim did not finish"
-        probe.spin_until(lambda: len(probe.rows) >= STEPS, 5.0)
+        probe.spin_until(lambda: len(probe.rows) >= STEPS and len({c[0] for c in probe.commands}) >= STEPS, 5.0)
         code, out = stop(procs.pop("sim"))
         assert code == 0, out
         match = re.search(r"finished: (\d+) steps .* in ([\d.]+) s wall, (\d+) steps/s", out)
@@ -113,6 +121,15 @@ def test_separate_processes_complete_a_lockstep_run():
         for sig in ("y", "e", "tau"):
             cols = [i for i, n in enumerate(names) if n.startswith(sig + "/")]
             assert np.max(np.abs(values[:, cols] - ts[sig])) < 1e-9 * max(1.0, np.max(np.abs(ts[sig]))), sig
+        answers = {}
+        for t, echo, cmd_names, effort in probe.commands:
+            assert cmd_names == ["wheel_right", "wheel_left", "arm_joint1", "arm_joint2"]
+            assert len(echo) == 20 and echo.isdigit()
+            answers.setdefault(t, []).append(effort)
+        assert sorted(answers) == [k * 1_000_000 for k in range(STEPS)]
+        tau = np.array([answers[k * 1_000_000][0] for k in range(STEPS)])
+        assert np.max(np.abs(tau - ts["tau"])) < 1e-9 * max(1.0, np.max(np.abs(ts["tau"])))
+        assert all(np.array_equal(a, efforts[0]) for efforts in answers.values() for a in efforts)
     finally:
         for proc in procs.values():
             stop(proc, timeout=5.0)

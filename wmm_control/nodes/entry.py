@@ -2,7 +2,7 @@
 
 Each installs the exit handlers (:mod:`wmm_control.nodes.exits`) first and imports its node module only
 then, so that a SIGINT or SIGTERM during the seconds of imports (numpy, Pinocchio, MuJoCo, rclpy) also
-ends the process with exit code 0 and no traceback.
+ends the process with exit code 0 and no traceback (right after the imports).
 """
 
 from __future__ import annotations
@@ -14,12 +14,15 @@ __all__ = ["sim_node", "controller_node", "reference_node", "recorder_node"]
 
 def _run(module: str) -> int:
     exits.install()
-    try:
-        import importlib
+    import importlib
 
-        return importlib.import_module(module).main()
-    except exits.Stop:
-        return 0
+    try:
+        node_module = importlib.import_module(module)
+        return 0 if exits.requested() else node_module.main()
+    finally:
+        # CPython's finalization resets Python-level handlers to SIG_DFL (a signal in the last milliseconds
+        # would kill the process: exit -2 / -15); it leaves SIG_IGN alone.
+        exits.ignore()
 
 
 def sim_node() -> int:

@@ -1,44 +1,47 @@
 """SIGINT and SIGTERM end a node process with exit code 0 and no traceback, at any moment.
 
 rclpy's own signal handler shuts the context down under the running callbacks, which then fail in
-``publish`` ("publisher's context is invalid", exit 1). Instead, :func:`install` makes the first SIGINT or
-SIGTERM raise :class:`Stop` in the main thread (a BaseException: no ``except Exception`` swallows it), from
-wherever it is — importing, building the node, spinning — and :func:`hold` ignores any later one while the
-process tears down. :mod:`wmm_control.nodes.entry` installs it before the node modules are even imported.
-ROS-free (no rclpy import), so that it costs nothing at start-up.
+``publish`` ("publisher's context is invalid", exit 1); and an exception raised from a signal handler can
+land anywhere: inside a native module's import it becomes "ImportError: initialization failed", inside a
+library's ``except BaseException`` it is lost. So the handler installed here only *records* the request;
+the entry point (after the imports), :func:`wmm_control.nodes.spin.run_main` (after rclpy's init, after
+building the node, and between spin slices of at most 0.1 s) and the recorder's loop look at
+:func:`requested` and end the process the normal way: node destroyed, rclpy shut down, exit code 0.
+:mod:`wmm_control.nodes.entry` installs it before the node modules are even imported. ROS-free (no rclpy
+import), so that it costs nothing at start-up.
 """
 
 from __future__ import annotations
 
 import signal
 
-__all__ = ["Stop", "install", "hold"]
+__all__ = ["install", "requested", "received", "ignore"]
 
-_state = {"holding": False}
-
-
-class Stop(BaseException):
-    """A SIGINT or SIGTERM asked the process to stop."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
+_state: dict = {"signal": None}
 
 
 def _handler(signum, frame) -> None:
-    if _state["holding"]:
-        return
-    _state["holding"] = True
-    raise Stop(signum)
+    if _state["signal"] is None:
+        _state["signal"] = signum
 
 
 def install() -> None:
-    """From now on the first SIGINT / SIGTERM raises :class:`Stop` (main thread only)."""
-    _state["holding"] = False
+    """From now on SIGINT / SIGTERM only record a stop request (main thread; idempotent)."""
     signal.signal(signal.SIGINT, _handler)
     signal.signal(signal.SIGTERM, _handler)
 
 
-def hold() -> None:
-    """Ignore SIGINT / SIGTERM from now on (the process is stopping anyway)."""
-    _state["holding"] = True
+def requested() -> bool:
+    """Whether a SIGINT or SIGTERM came since :func:`install`."""
+    return _state["signal"] is not None
+
+
+def received() -> int | None:
+    """The first signal that came (its number), or None."""
+    return _state["signal"]
+
+
+def ignore() -> None:
+    """Ignore SIGINT / SIGTERM from now on (the process is ending anyway)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)

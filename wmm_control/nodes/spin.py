@@ -42,7 +42,7 @@ from wmm_control.nodes import exits
 
 __all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "drain", "hot_loop_enabled", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
 
-SPIN_SLICE_S = 0.5  # [s] spin in slices, checking for shutdown in between
+SPIN_SLICE_S = 0.1  # [s] spin in slices, checking for shutdown and stop requests (SIGINT, SIGTERM) in between
 HOT_SLICE_S = 0.02  # [s, wall] hot loop: the executor serves the node's other entities at least this often
 HOT_MAX_CALLBACKS = 16  # hot loop: at most this many executor callbacks per slice (then the hot path again)
 
@@ -225,18 +225,13 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
     WmmError at start-up (one line on stderr).
     """
     exits.install()
-    try:
-        return _run_node(name, factory, args)
-    except exits.Stop:  # a signal during the teardown of _run_node's finally
-        return 0
-
-
-def _run_node(name: str, factory: Callable[[], Node], args: list[str] | None) -> int:
     node = executor = None
     try:
         from rclpy.signals import SignalHandlerOptions
 
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        if exits.requested():
+            return 0
         node = factory()
         gc.collect()
         gc.freeze()  # the start-up objects (modules, model, numba) leave the collector: no long gen-2 pauses
@@ -247,19 +242,18 @@ def _run_node(name: str, factory: Callable[[], Node], args: list[str] | None) ->
         loop = HotLoop(executor, hot) if hot else None
         # Always with a timeout: this rclpy's EventsExecutor busy-loops and ignores shutdown (Ctrl-C,
         # SIGTERM) in spin() and in spin_until_future_complete() without one.
-        while node.context.ok() and not finished.done():
+        while node.context.ok() and not finished.done() and not exits.requested():
             if loop is not None:
                 loop.spin_until(finished, timeout_s=SPIN_SLICE_S)
             else:
                 executor.spin_until_future_complete(finished, timeout_sec=SPIN_SLICE_S)
-        return int(getattr(node, "exit_code", 0))
+        return 0 if exits.requested() else int(getattr(node, "exit_code", 0))
     except WmmError as err:
         print(f"{name}: error: {err}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException, exits.Stop):
+    except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:
-        exits.hold()
         if executor is not None:
             executor.shutdown()
         if node is not None:

@@ -386,6 +386,8 @@ def _drain(executor, node: RecorderNode, stops: list[int]) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """``ros2 run wmm_control recorder_node [--ros-args -p output:=DIR ...]``; exit 0 with a complete bag."""
+    from wmm_control.nodes import exits
+
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stops = [0]
 
@@ -394,6 +396,8 @@ def main(args: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    if exits.requested():  # a signal during the imports (wmm_control.nodes.entry)
+        stops[0] += 1
     try:
         node = RecorderNode()
     except (BagError, ConfigError) as err:

@@ -203,7 +203,10 @@ class ControllerNode(Node):
         if not dec.complete():
             js_ns, odom_ns = dec.js_ns, dec.odom_ns
             if js_ns is not None and odom_ns is not None:
-                self._reject(Reason.STATE_STAMP_MISMATCH)
+                if self.mode == "lockstep":
+                    self._reject(Reason.STATE_STAMP_MISMATCH)
+                else:  # realtime: the depth-1 readers skipped to a newer sample on one stream only
+                    self.events.add("torn_state")
             # keep the newer half: its other half may still come (unparseable halves are dropped)
             self._fresh_js = js_ns is not None and (odom_ns is None or js_ns > odom_ns)
             self._fresh_odom = odom_ns is not None and (js_ns is None or odom_ns > js_ns)
@@ -389,9 +392,9 @@ class ControllerNode(Node):
         # realtime timer with it): stale. Realtime: zero effort now; lockstep: flag only (FIFO matching).
         silent = self._state_wall is not None and \
             time.monotonic() - self._state_wall > max(self.params.values["state_timeout"], DIAGNOSTICS_PERIOD_S)
-        if silent and self.mode == "realtime" and self.ticks:
+        if silent and self.mode == "realtime" and self.ticks:  # the sim stopped (or died): zero effort
             self.stale = True
-            self.events.add("stale_state")
+            self.events.add("silent_sim")
             self._answer(self._state_ns, None)
         stale = self.stale or silent
         self.clock_error = clock_error(self)

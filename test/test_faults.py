@@ -5,8 +5,10 @@ config/paper_fig5_9.yaml`), killed or frozen by the test:
   says so; commands back (SIGCONT) → applied again; the sim killed → the controller reports stale state and
   outputs zero effort;
 - a plant that goes unstable → the run stops with a clear error, recorded in a valid bag;
-- the controller killed (SIGKILL) mid-run → the recorder, stopped afterwards, still closes a valid bag;
-- two lockstep runs of one config → identical message payloads on /joint_states and the commands.
+- the controller killed (SIGKILL) mid-run → the lockstep sim steps no more (it only re-offers the pending
+  state), and the recorder, stopped afterwards, still closes a valid bag;
+- two lockstep runs of one config → identical message payloads on /joint_states and the stamped commands
+  (/wmm_controller/joint_commands, protocol v2).
 
 (Bags after a normal end, SIGINT, SIGTERM, and an unwritable / existing output are in test_bag_recorder.py
 and test_demo.py.)
@@ -31,11 +33,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 
 from wmm_control.bag.reader import read_metadata
 from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import read_float64_array
+from wmm_control.nodes.cdr import read_joint_command
 from wmm_control.tools.stack import NodeProcess, child_environment, executable
 
 pytestmark = pytest.mark.timeout(120)
@@ -67,7 +68,8 @@ def procs(tmp_path):
 
 
 class Observer:
-    """A node in the test process: the latest /diagnostics status per node, /joint_states efforts, commands."""
+    """A node in the test process: the latest /diagnostics status per node, /joint_states efforts and stamps
+    (``efforts``, ``stamps``), the stamped commands (``commands``: efforts, ``command_stamps``)."""
 
     def __init__(self):
         self.context = Context()
@@ -75,15 +77,23 @@ class Observer:
         self.node = rclpy.create_node("fault_observer", context=self.context)
         self.diag: dict[str, dict] = {}  # node name → {'level', 'message', values...}
         self.efforts: list[np.ndarray] = []
+        self.stamps: list[int] = []
         self.commands: list[np.ndarray] = []
+        self.command_stamps: list[int] = []
         self.node.create_subscription(DiagnosticArray, qos.DIAGNOSTICS, self._on_diag, qos.DIAGNOSTICS_QOS)
-        self.node.create_subscription(JointState, qos.JOINT_STATES,
-                                      lambda m: self.efforts.append(np.array(m.effort)), qos.STATE_QOS)
-        self.node.create_subscription(Float64MultiArray, qos.COMMANDS,
-                                      lambda b: self.commands.append(read_float64_array(b).copy()),
-                                      qos.COMMAND_QOS, raw=True)
+        self.node.create_subscription(JointState, qos.JOINT_STATES, self._on_js, qos.STATE_QOS)
+        self.node.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_command, qos.COMMAND_QOS, raw=True)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+
+    def _on_js(self, msg: JointState) -> None:
+        self.efforts.append(np.array(msg.effort))
+        self.stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+
+    def _on_command(self, buf: bytes) -> None:
+        t_ns, _, _, effort = read_joint_command(buf)
+        self.command_stamps.append(t_ns)
+        self.commands.append(effort.copy())
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -118,10 +128,11 @@ def _logs(*nodes: NodeProcess) -> str:
 
 
 def test_realtime_stalled_controller_and_dead_sim_fail_safe(procs, observer):
-    """Realtime stack. Controller frozen (SIGSTOP): the sim's watchdog trips (/diagnostics: watchdog_active, WARN,
-    events/watchdog_trips) and the effort it applies (/joint_states effort) is zero; thawed (SIGCONT): commands
-    are applied again. Then the sim is killed (SIGKILL): with it sim time stops, yet the controller reports
-    stale state (WARN) within a few seconds and its output is zero effort."""
+    """Realtime stack (the sim starts stepping once the controller answered the state of t = 0). Controller
+    frozen (SIGSTOP): the sim's watchdog trips (/diagnostics: watchdog_active, WARN, events/watchdog_trips) and
+    the effort it applies (/joint_states effort) is zero; thawed (SIGCONT): commands are applied again. Then
+    the sim is killed (SIGKILL): with it sim time stops, yet the controller reports stale state (WARN) within
+    a few seconds and its output is zero effort, stamped with the last state it has (no later time)."""
     rt = ("mode:=realtime",)
     sim = procs("sim_node", *rt, "duration:=0.0", "publish_rate_hz:=200.0", "command_timeout:=0.2")
     ref = procs("reference_node")
@@ -152,6 +163,7 @@ def test_realtime_stalled_controller_and_dead_sim_fail_safe(procs, observer):
     n = len(obs.commands)
     assert obs.spin_until(lambda: len(obs.commands) > n, 5.0)  # it keeps saying: zero effort
     assert np.all(obs.commands[-1] == 0.0)
+    assert obs.command_stamps[-1] <= max(obs.stamps)  # answers the last state, not a time the sim never reached
     assert ctl.alive() and ref.alive()
 
 
@@ -206,9 +218,10 @@ def _params_file(tmp_path: Path, bag: Path) -> Path:
 
 def test_recorder_closes_a_valid_bag_after_the_controller_is_killed(tmp_path, procs, observer):
     """Lockstep stack with the recorder; the controller is killed (SIGKILL) mid-run: the sim stops stepping
-    (no command, no step), the controller's death loses nothing recorded; the recorder, stopped by SIGINT,
-    exits 0 and the bag is complete: metadata counts = what rosbags reads, one command per state up to the
-    last (unanswered) state (but for the killed writer's last unacknowledged ones), no step missing."""
+    (no command, no step: it only re-offers the pending state, every reoffer_period), the controller's death
+    loses nothing recorded; the recorder, stopped by SIGINT, exits 0 and the bag is complete: metadata
+    counts = what rosbags reads, every state up to the last (unanswered, re-offered) one answered by a stamped
+    command (but for the killed writer's last unacknowledged ones), no step missing."""
     bag = tmp_path / "bag"
     pf = _params_file(tmp_path, bag)
     rec = procs("recorder_node", params_file=pf)
@@ -220,43 +233,74 @@ def test_recorder_closes_a_valid_bag_after_the_controller_is_killed(tmp_path, pr
     ctl.proc.kill()
     ctl.wait(5.0)
     obs.spin_until(lambda: False, 1.5)  # what was in flight arrives
-    n = len(obs.efforts)
-    obs.spin_until(lambda: False, 1.0)
-    assert len(obs.efforts) == n  # lockstep: no command, no step
+    n, last = len(obs.stamps), obs.stamps[-1]
+    obs.spin_until(lambda: False, 1.2)
+    assert len(obs.stamps) > n and set(obs.stamps[n:]) == {last}  # lockstep: no command, no step; re-offers
+    assert obs.stamps == sorted(obs.stamps)
     assert sim.alive() and rec.alive()
     rec.proc.send_signal(signal.SIGINT)
     assert rec.wait(20.0) and rec.returncode == 0, _logs(rec)
     counts, read = _bag_counts(bag)
     assert counts == read, (counts, read)
-    n_js, n_cmd = counts["/joint_states"], counts["/wmm_controller/commands"]
+    assert "/wmm_controller/commands" not in counts
+    ks, cmd_ks = ([_stamp_ms(m) for m in msgs] for msgs in _messages(bag, "/joint_states",
+                                                                   "/wmm_controller/joint_commands"))
+    # every step in order, none missing; a state offered again repeats its stamp (the first one, when the
+    # controller's first tick is slow; the last one, unanswered, after the kill — the observer saw those)
+    n_js = len(set(ks))
+    assert ks[0] == 0 and all(k1 - k0 in (0, 1) for k0, k1 in zip(ks, ks[1:])) and ks[-1] == n_js - 1, ks[-5:]
     # the sim stepped on every command it got; the recorder may miss the very last one or two: a writer killed
     # by SIGKILL cannot resend what that reader had not acknowledged yet
-    assert n_js >= 300 and n_js - 3 <= n_cmd <= n_js, counts
+    n_cmd = len(set(cmd_ks))
+    assert cmd_ks == sorted(cmd_ks) and set(cmd_ks) == set(range(n_cmd)), cmd_ks[-5:]
+    assert n_js >= 300 and n_js - 3 <= n_cmd <= n_js, (n_js, n_cmd)
+
+
+def _messages(bag: Path, *topics: str) -> list[list]:
+    """The deserialized messages of each topic, in bag order."""
+    out = {t: [] for t in topics}
     with AnyReader([bag]) as r:
-        conns = [c for c in r.connections if c.topic == "/joint_states"]
-        ks = [r.deserialize(raw, c.msgtype).header.stamp.nanosec // 1_000_000 + 1000 *
-              r.deserialize(raw, c.msgtype).header.stamp.sec for c, _, raw in r.messages(connections=conns)]
-    assert ks == list(range(len(ks)))
+        conns = [c for c in r.connections if c.topic in topics]
+        assert {c.topic for c in conns} == set(topics), [c.topic for c in r.connections]
+        for c, _, raw in r.messages(connections=conns):
+            out[c.topic].append(r.deserialize(raw, c.msgtype))
+    return [out[t] for t in topics]
+
+
+def _stamp_ms(msg) -> int:
+    return msg.header.stamp.sec * 1000 + msg.header.stamp.nanosec // 1_000_000
 
 
 def _payloads(bag: Path, topic: str) -> list[tuple[int, bytes]]:
     with Reader(bag) as r:
         conns = [c for c in r.connections if c.topic == topic]
+        assert conns, f"{topic}: not in the bag"  # (no connections given = every message)
         return [(t, bytes(raw)) for _, t, raw in r.messages(connections=conns)]
 
 
 def test_two_lockstep_runs_give_identical_bags(tmp_path):
-    """`wmm demo` twice with the same config and duration: the serialized /joint_states and command messages
-    and their bag times are byte for byte the same (lockstep is deterministic)."""
+    """`wmm demo` twice with the same config and duration: the serialized /joint_states and stamped command
+    (/wmm_controller/joint_commands) messages and their bag times are byte for byte the same (lockstep is
+    deterministic; the commands' echo is the state's sequence number, the same in both runs).
+
+    A re-offer (a state published again because its answer is overdue, after reoffer_period of wall time)
+    adds a /joint_states message and shifts the sequence numbers, hence the echoes, of every later state:
+    it is a wall-clock event, so the runs use a reoffer_period far above the controller's first tick (which
+    warms the law up: ~0.25 s here, 0.75 s on a loaded machine, above the default 0.5 s) and check that no
+    state was re-offered."""
     env = child_environment(dict(os.environ))
     bags = []
     for name in ("a", "b"):
         out = tmp_path / name
         r = subprocess.run([WMM, "demo", "--config", str(CONFIG), "--duration", "0.3", "--no-figures", "--out",
-                            str(out)], capture_output=True, text=True, env=env, timeout=110)
+                            str(out), "--set", "sim.reoffer_period=30.0"], capture_output=True, text=True, env=env,
+                           timeout=110)
         assert r.returncode == 0, r.stdout + r.stderr
         bags.append(out / "bag")
-    for topic in ("/joint_states", "/wmm_controller/commands"):
+        (diags,) = _messages(out / "bag", "/diagnostics")
+        sim = [{kv.key: kv.value for kv in s.values} for m in diags for s in m.status if s.name == "wmm_sim: loop"]
+        assert sim and not any("events/reoffers" in v or any(k.startswith("rejected/") for k in v) for v in sim), sim
+    for topic in ("/joint_states", "/wmm_controller/joint_commands"):
         a, b = (_payloads(bag, topic) for bag in bags)
         assert len(a) == 300 and a == b, topic
 

@@ -44,6 +44,9 @@ def test_lockstep_over_dds_reproduces_the_headless_run():
     ts = headless()
     scn = load_scenario(CONFIG, [f"sim.duration={N * DT}"])
     with InProcessStack(scn) as stack:
+        sim_reports = []  # every status of the sim (the last one, "finished", at the end of the run)
+        stack.probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: sim_reports.extend(
+            s for s in m.status if s.hardware_id == "wmm_sim"), 100)
         wall = stack.run()
         t, _ = stack.internals()
         assert stack.sim.k == N and stack.controller.ticks == N
@@ -62,17 +65,25 @@ def test_lockstep_over_dds_reproduces_the_headless_run():
         diags = {}
         stack.probe.create_subscription(DiagnosticArray, "/diagnostics",
                                         lambda m: diags.update({s.hardware_id: s for s in m.status}), 10)
-        for node in (stack.sim, stack.controller, stack.reference):
+        for node in (stack.controller, stack.reference):
             node.publish_diagnostics()
-        assert stack.spin_until(lambda: len(diags) == 3, 5.0)
-        ctl = {kv.key: kv.value for kv in diags["wmm_controller"].values}
+        assert stack.spin_until(lambda: {"wmm_controller", "wmm_reference"} <= set(diags), 5.0)
+        reports = dict(diags)  # (later reports do not replace these)
+        # the sim reports its final counts as it finishes (with the step statistics since its report before;
+        # the reports after it have no steps to tell of)
+        def at_end():
+            return [r for r in sim_reports if {kv.key: kv.value for kv in r.values}.get("steps") == str(N)]
+
+        assert stack.spin_until(lambda: at_end(), 5.0), [r.message for r in sim_reports]
+        final = at_end()[0]
+        ctl = {kv.key: kv.value for kv in reports["wmm_controller"].values}
         assert int(ctl["ticks"]) == N and 0 < int(ctl["tick_count"]) <= N  # tick_count: since the last report
         for loop in ("tick_compute", "tick_period"):
             mean, p99, top = (float(ctl[f"{loop}_{k}_us"]) for k in ("mean", "p99", "max"))
             assert 0 < mean <= top and 0 < p99 <= top, loop
-        sim = {kv.key: kv.value for kv in diags["wmm_sim"].values}
+        sim = {kv.key: kv.value for kv in final.values}
         assert int(sim["steps"]) == N and float(sim["step_compute_p99_us"]) > 0
-        ref = {kv.key: kv.value for kv in diags["wmm_reference"].values}
+        ref = {kv.key: kv.value for kv in reports["wmm_reference"].values}
         assert float(ref["window_end_s"]) > N * DT
 
 

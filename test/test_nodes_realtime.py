@@ -100,6 +100,10 @@ def test_watchdog_zeroes_effort_when_commands_stop(kind):
             spin_for(executor, 0.2)
             assert sim.k == 0 and not sim.started and all(t == 0 for t, _ in states)
             sending[0] = True
+        else:  # starts once discovery has settled (its start condition held for a while)
+            end = time.monotonic() + 10.0
+            while not sim.started and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.01)
         spin_for(executor, 0.5)
         assert sim.k > 0 and sim.started and not sim.watchdog_active
         assert efforts[-1] == COMMAND

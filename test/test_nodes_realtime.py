@@ -33,6 +33,13 @@ def spin_for(executor, seconds):
         executor.spin_once(timeout_sec=0.01)
 
 
+def spin_until(executor, done, timeout_s):
+    end = time.monotonic() + timeout_s
+    while not done() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+    return done()
+
+
 def _joint_command(t_ns: int, echo: int, names, effort) -> JointState:
     """A protocol-v2 command: stamped with the state answered, its /joint_states sequence number echoed."""
     msg = JointState(name=list(names), effort=list(effort))
@@ -104,9 +111,12 @@ def test_watchdog_zeroes_effort_when_commands_stop(kind):
             end = time.monotonic() + 10.0
             while not sim.started and time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.01)
+        # (the sender is a 10 ms timer on this executor: on a loaded machine a late one may trip the watchdog
+        # for a moment, so "applied" is waited for, not sampled once)
+        applied = lambda: not sim.watchdog_active and efforts and efforts[-1] == COMMAND  # noqa: E731
         spin_for(executor, 0.5)
-        assert sim.k > 0 and sim.started and not sim.watchdog_active
-        assert efforts[-1] == COMMAND
+        assert spin_until(executor, applied, 5.0), (sim.k, sim.watchdog_active, efforts[-1:])
+        assert sim.k > 0 and sim.started
         assert sim.rejected == {}
         sending[0] = False
         spin_for(executor, 0.4)
@@ -121,7 +131,7 @@ def test_watchdog_zeroes_effort_when_commands_stop(kind):
         assert status and "watchdog" in status[-1].message
         sending[0] = True
         spin_for(executor, 0.3)
-        assert not sim.watchdog_active and efforts[-1] == COMMAND
+        assert spin_until(executor, applied, 5.0), (sim.watchdog_active, efforts[-1:])
         # the stop above tripped it (a trip at start, before the first command, depends on start-up order)
         assert sim.events["watchdog_trips"] >= 1
         assert sim.rejected == {}

@@ -557,8 +557,7 @@ class SimNode(Node):
         self._diag_sim0, self._diag_wall0 = t, now
         pend = self._pending
         waited = now - pend.since_s if pend.waiting else 0.0
-        if self.started or not self._waiting_for:
-            self.clock_error = clock_error(self)
+        self.clock_error = clock_error(self)
         values = [("mode", self.mode), ("plant", self.plant.name), ("sim_time_s", f"{t:.6f}"),
                   ("steps", str(self.k)), ("realtime_factor", f"{rtf:.3f}"), ("paused", str(self.paused)),
                   ("waiting_for", self._waiting_for), ("watchdog_active", str(self.watchdog_active)),

@@ -2,9 +2,10 @@
 
 ``python test/bag_fake_stack.py sim --steps N [--wait-for wmm_recorder] [--lockstep]`` publishes, per step k:
 /clock t_k, then /joint_states and /odom stamped t_k; with ``--lockstep`` it then waits for one
-/wmm_controller/commands message before step k+1 (the sim's lockstep), else ``fake controller`` output is
-published by the same process right away. ``python test/bag_fake_stack.py controller`` answers each
-/joint_states with one command and one /wmm_controller/internals message (stamped like the state).
+/wmm_controller/joint_commands message before step k+1 (the sim's lockstep), else ``fake controller`` output
+is published by the same process right away. ``python test/bag_fake_stack.py controller`` answers each
+/joint_states with one stamped command (sensor_msgs/JointState, protocol v2) and one
+/wmm_controller/internals message (stamped like the state).
 Values are deterministic functions of k (see :func:`values`). The sim waits until the named node has
 subscribed to /clock (``wait_for_subscribers``), publishes one /reference window (TRANSIENT_LOCAL), and exits
 after N steps (N = 0: never) once its messages are acknowledged.
@@ -20,7 +21,6 @@ from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 OUTPUTS = ["x_R", "y_R", "arm_joint1", "arm_joint2"]
@@ -49,15 +49,15 @@ class Controller:
 
     def __init__(self, node, dt: float):
         self.dt = dt
-        self.p_cmd = node.create_publisher(Float64MultiArray, "/wmm_controller/commands", REL)
+        self.p_cmd = node.create_publisher(JointState, "/wmm_controller/joint_commands", REL)
         self.p_int = node.create_publisher(JointState, "/wmm_controller/internals", REL)
 
     def tick(self, header_stamp: Time) -> None:
         t_ns = header_stamp.sec * 1_000_000_000 + header_stamp.nanosec
         k = int(round(t_ns / (self.dt * 1e9)))
         v = values(k, self.dt)
-        cmd = Float64MultiArray(data=v["tau"])
-        cmd.layout.dim = [MultiArrayDimension(label="actuators", size=4, stride=4)]
+        cmd = JointState(name=ACTUATORS, effort=v["tau"])
+        cmd.header.stamp = header_stamp
         self.p_cmd.publish(cmd)
         y_d = [0.0] * 4
         pos = [a + b for a, b in zip(y_d, v["e"])] + y_d + v["e"] + v["mu"] + [0.0] * 8 + v["tau"] + v["tau"] + \
@@ -77,7 +77,7 @@ def run_sim(a) -> None:
     ctrl = None if a.lockstep else Controller(node, a.dt)
     got = []
     if a.lockstep:
-        node.create_subscription(Float64MultiArray, "/wmm_controller/commands", lambda m: got.append(m), REL)
+        node.create_subscription(JointState, "/wmm_controller/joint_commands", lambda m: got.append(m), REL)
     ref = JointTrajectory(joint_names=OUTPUTS)
     ref.header.stamp = stamp(0)
     for i in range(3):

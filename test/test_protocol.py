@@ -138,7 +138,6 @@ def test_joint_command_round_trip_with_rclpy(sec, nanosec, echo, tau, perm):
     (JointState(name=ACTUATORS[:3], effort=[0.0] * 3), Reason.COMMAND_WRONG_LENGTH),
     (JointState(name=ACTUATORS[:3] + ["x"], effort=[0.0] * 4), Reason.COMMAND_WRONG_NAMES),
     (JointState(name=ACTUATORS, effort=[0.0, math.nan, 0.0, 0.0]), Reason.COMMAND_NONFINITE),
-    (JointState(name=ACTUATORS, effort=[0.0, 1e308, 1e308, 0.0]), Reason.COMMAND_NONFINITE),  # sum overflows
     (JointState(name=ACTUATORS, effort=[0.0] * 3), Reason.COMMAND_MALFORMED),
     (JointState(name=ACTUATORS), Reason.COMMAND_MALFORMED),
 ])
@@ -146,6 +145,26 @@ def test_joint_command_decoder_refuses(msg, reason):
     dec = JointCommandDecoder(ACTUATORS)
     assert dec.decode(serialize_message(msg)) is reason
     assert np.all(dec.tau == 0.0)  # nothing taken from a refused command
+
+
+def test_joint_command_decoder_takes_huge_finite_efforts():
+    """±1e308 are finite (the sim clips them to its limit): no overflow of a sum makes them 'non-finite'."""
+    dec = JointCommandDecoder(ACTUATORS)
+    assert dec.decode(serialize_message(JointState(name=ACTUATORS, effort=[0.0, 1e308, 1e308, -1e308]))) is None
+    assert list(dec.tau) == [0.0, 1e308, 1e308, -1e308]
+
+
+def test_pending_state_remembers_the_state_answered_last():
+    pend = PendingState()
+    pend.offer(1_000_000, 4, 0.0)
+    pend.offer(1_000_000, 5, 0.5)  # re-offered
+    pend.clear(answered=True)
+    pend.offer(2_000_000, 6, 0.6)
+    assert pend.answered_before(1_000_000, 5) and pend.answered_before(1_000_000, 4)
+    assert not pend.answered_before(1_000_000, 6) and not pend.answered_before(2_000_000, 6)
+    assert not pend.answered_before(1_000_000, None)
+    pend.clear()  # abandoned (a reset): nothing is remembered
+    assert not pend.answered_before(1_000_000, 5)
 
 
 def test_joint_command_decoder_refuses_bad_stamps_and_bytes():

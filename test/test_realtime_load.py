@@ -45,6 +45,7 @@ def test_realtime_1khz_with_a_busy_background_process(tmp_path):
         obs.close()
     assert sim.returncode == 0, sim.tail()
     s, c = obs.values["wmm_sim"], obs.values["wmm_controller"]
+    print(f"\nsim: {s}\ncontroller: {c}")
     assert int(s["steps"]) == round(DURATION / 0.001)
     assert "events/watchdog_trips" not in s, s
     for event in ZERO_EFFORT_EVENTS:

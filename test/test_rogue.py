@@ -8,7 +8,7 @@ newest state's stamp), a /clock with sec = -5 and one with a 6-byte payload. `wm
 runs the stack as separate processes, records it, analyses the bag and compares the metrics with the
 headless `wmm run` of the same config to 1e-6: every step must have been driven by the command that
 answers its own state. Each rogue message must appear, once, in the rejection counts of the node it
-reached (/diagnostics); the rogue's /clock publisher makes every node report a second /clock publisher (ERROR);
+reached (/diagnostics; an exact copy of the controller's last answer counts as a late answer); the rogue's /clock publisher makes every node report a second /clock publisher (ERROR);
 every node ends cleanly.
 """
 
@@ -125,8 +125,10 @@ def test_lockstep_run_survives_a_rogue_publisher(tmp_path):
     assert "one command per state" in text, text
     sim, ctl, ref = (rogue.rejected(n) for n in ("wmm_sim", "wmm_controller", "wmm_reference"))
     print(f"\nrejected: sim {sim}\ncontroller {ctl}\nreference {ref}")
-    reoffers = int(rogue.values["wmm_sim"].get("events/reoffers", 0))  # each may bring one duplicate answer
-    assert rogue.sent["sim"] <= sum(sim.values()) <= rogue.sent["sim"] + reoffers, sim
+    events = rogue.values["wmm_sim"]
+    reoffers = int(events.get("events/reoffers", 0))  # each may bring one duplicate answer of the partner's
+    late = int(events.get("events/late_answer", 0))  # an exact copy of the partner's last answer is one too
+    assert rogue.sent["sim"] <= sum(sim.values()) + late <= rogue.sent["sim"] + reoffers, (sim, late, reoffers)
     assert sim.get("foreign_publisher", 0) >= 3 + BURST - 64, sim  # at most the window's worth refused by content
     assert sum(ctl.values()) == rogue.sent["controller"] and ctl.get("foreign_publisher") == 2, ctl
     assert ref == {"clock_bad_stamp": 1, "clock_malformed": 1}, ref

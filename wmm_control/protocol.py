@@ -20,7 +20,8 @@ Every node applies the same rules (docs/protocol.md is the contract in prose):
   publication sequence number of a ``joint_states`` message of t_k (the echo), which the message's content
   does not carry: a writer that copies stamps and frame ids cannot forge it. A wrong, late or duplicate
   answer is refused and never consumed (and does not move the partner on); the sim re-offers the pending
-  state (publishes it again) while it waits, so a restarted controller picks the run up.
+  state (publishes it again) while it waits, so a restarted controller picks the run up. A second answer to a
+  re-offered state (stamp and echo of the state answered last) is an event, ``late_answer``, not a refusal.
 - **The limit**: a writer that reads the sequence numbers in the message info of the states and numbers its
   own commands into the partner's window can still pass for the partner: without DDS-Security (these
   wheels have none) nothing in-band proves who wrote a sample.
@@ -187,6 +188,7 @@ class PendingState:
         self.offered_s = 0.0  # [s, wall] the latest offer
         self.since_s = 0.0  # [s, wall] the first offer
         self.offers = 0
+        self.previous: tuple[int, int, int] | None = None  # (stamp, first, last sequence number) answered last
 
     @property
     def waiting(self) -> bool:
@@ -200,8 +202,9 @@ class PendingState:
         self.last_seq, self.offered_s = seq, now_s
         self.offers += 1
 
-    def clear(self) -> None:
-        """Answered (or abandoned: a reset, the end)."""
+    def clear(self, *, answered: bool = False) -> None:
+        """Answered (``answered``: remembered for :meth:`answered_before`), or abandoned (a reset, the end)."""
+        self.previous = (self.stamp_ns, self.first_seq, self.last_seq) if answered and self.waiting else None
         self.stamp_ns = None
 
     def answer(self, stamp_ns: int, echo: int | None) -> Reason | None:
@@ -211,3 +214,8 @@ class PendingState:
         if echo is None or not self.first_seq <= echo <= self.last_seq:
             return Reason.COMMAND_BAD_ECHO
         return None
+
+    def answered_before(self, stamp_ns: int, echo: int | None) -> bool:
+        """Whether (stamp, echo) answers the state answered last (a second answer to one of its re-offers)."""
+        prev = self.previous
+        return prev is not None and stamp_ns == prev[0] and echo is not None and prev[1] <= echo <= prev[2]

@@ -51,7 +51,7 @@ from wmm_control.nodes.messages import (CommandEncoder, InternalsEncoder, JointC
                                         actuator_order, read_reference)
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
 from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock
-from wmm_control.nodes.spin import HotCallbackGroup, run_main
+from wmm_control.nodes.spin import HotCallbackGroup, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
 from wmm_control.protocol import Partner, Reason, log_due
 
@@ -64,6 +64,7 @@ STATE_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a sim silent this long is given up (t
 REFERENCE_PARTNER_TIMEOUT_S = 3.0  # [s, wall] the same for the reference node (it republishes every second)
 REALTIME_MAX_GAP = 100_000  # realtime: the depth-1 readers skip samples; a larger jump is another writer
 BEHIND_PERIODS = 2  # realtime: a tick on a state older than this many periods is "behind"
+REALTIME_PRIORITY = 15  # realtime: SCHED_FIFO priority of the node's thread where permitted (below the sim's 20)
 _PPF_KEYS = ("ppf.a", "ppf.b", "ppf.p", "ppf.mu0", "ppf.mu_inf", "ppf.lambda")
 
 
@@ -88,6 +89,7 @@ class ControllerNode(Node):
         order = actuator_order(desc, P["actuators"])
         self.actuators = [desc.actuators[i] for i in order]
         self.ctrl = make_controller(P, self.nominal)
+        self._warm_up(P)
         self.mode = P["mode"]
         self._decoder = StateDecoder(desc)
         self._command = JointCommandEncoder(order, self.actuators)
@@ -139,6 +141,8 @@ class ControllerNode(Node):
                self.create_subscription(Odometry, qos.ODOM, self._on_odom, state_qos, raw=True,
                                         callback_group=group)]
         self.create_subscription(JointTrajectory, qos.REFERENCE, self._on_reference, qos.REFERENCE_QOS, raw=True)
+        if realtime:  # as ros2_control's controller manager: a CPU-bound neighbour cannot stall the loop for long
+            set_realtime_priority(REALTIME_PRIORITY, self.get_logger(), all_threads=True)
         if realtime and self._time_source.ros_time_is_active:
             # the rate_hz timer on sim time, ticked as the state of its tick time arrives (nodes.slow_clock)
             self._sim_timer = SimTimeTimer(self, self._period_ns, self._on_timer, callback_group=group,
@@ -153,6 +157,21 @@ class ControllerNode(Node):
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"{self.ctrl.name} at {P['rate_hz']:g} Hz ({self.mode}), outputs {self.outputs}, "
                                f"actuators {self.actuators}")
+
+    def _warm_up(self, P: dict) -> None:
+        """One law step at the desired arm pose, then reset(): the kernels' first call (numba loads them from its
+        disk cache: 0.2–0.8 s here) happens at start-up, not on the first state (which the sim would then
+        re-offer, and a realtime run would start late)."""
+        desc = self.nominal.desc
+        q, v = np.zeros(desc.nq), np.zeros(desc.p)
+        q[3 + desc.platform.s:] = P["model.theta_d"][:desc.n]
+        y, J, Jdv = np.zeros(desc.p), np.zeros((desc.p, desc.p)), np.zeros(desc.p)
+        try:
+            self.nominal.outputs.evaluate_into(q, v, y, J, Jdv, with_Jdot_v=True)
+            self.ctrl.step(0.0, q, v, y, np.zeros(desc.p), np.zeros(desc.p))
+        except (WmmError, np.linalg.LinAlgError, FloatingPointError) as err:  # only a warm-up
+            self.get_logger().debug(f"warm-up step failed ({err})")
+        self.ctrl.reset()
 
     # -- parameters ---------------------------------------------------------------------------------------
     def _validate(self, cand: dict, changed: set[str]) -> None:

@@ -324,7 +324,7 @@ class JointCommandDecoder:
             return Reason.COMMAND_WRONG_LENGTH
         if sorted(names) != sorted(self.actuators):
             return Reason.COMMAND_WRONG_NAMES
-        if not math.isfinite(float(np.sum(effort))):
+        if not all(math.isfinite(x) for x in effort):
             return Reason.COMMAND_NONFINITE
         for name, value in zip(names, effort):
             self.tau[self._index[name]] = value

@@ -2,13 +2,14 @@
 
 The trajectory is :func:`wmm_control.reference.make_trajectory` of this node's parameters; output names and
 counts come from the robot file ``model.description``. A window holds the samples at the grid times
-t_i = (n_0 + i)·preview_dt, from the latest grid time at or before now to at least 2·``preview_s`` ahead
+t_i = (n_0 + i)·preview_dt, from the latest grid time at or before now − preview_s / 4 (a realtime controller
+whose newest state lags /clock still finds its time in it) to at least 2·``preview_s`` ahead of now
 (``preview_s`` plus as much head room for a late republish). A new window is published (RELIABLE,
 TRANSIENT_LOCAL: a late controller gets it at once)
 
 - at start-up,
-- when sim time has run preview_s / 2 past the current window's start (checked every preview_s / 4 of sim
-  time), so the controller always holds more than preview_s of future samples and never waits on this node,
+- when sim time has run preview_s / 2 past the time the current window was made (checked every
+  preview_s / 4 of sim time), so the controller always holds more than preview_s of future samples and never waits on this node,
 - when sim time jumps backwards (the sim was reset),
 - every second of wall time while sim time stands still (a restarted controller, a lockstep run waiting), and
 - at once after an accepted parameter change (the new trajectory from now on).
@@ -51,6 +52,8 @@ DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
 CLOCK_POLL_PERIOD_S = 0.01  # [s, wall] how often sim time is read from /clock (wmm_control.nodes.slow_clock)
 STILL_REPUBLISH_S = 1.0  # [s, wall] republish the window this often while sim time stands still
 HEADROOM = 1.0  # the window reaches (1 + HEADROOM) preview_s ahead: preview_s, plus head room for a late republish
+BACK = 0.25  # and starts BACK preview_s before now: a realtime controller whose newest state lags /clock still
+             # finds its time in a new window
 
 
 class ReferenceNode(Node):
@@ -69,6 +72,7 @@ class ReferenceNode(Node):
         self.trajectory = make_trajectory(P, self._n_extra, self._n_arm)
         self._pub = self.create_publisher(JointTrajectory, qos.REFERENCE, qos.REFERENCE_QOS)
         self.window_start_ns: int | None = None
+        self._window_now_ns = 0  # sim time when the current window was made
         self.window_end_ns = 0
         self.windows = 0
         self._timer = None
@@ -114,8 +118,9 @@ class ReferenceNode(Node):
     # -- windows ------------------------------------------------------------------------------------------
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
-        half = int(self.params.values["preview_s"] * NS / 2)
-        if self.window_start_ns is None or now < self.window_start_ns or now >= self.window_start_ns + half:
+        P = self.params.values
+        due = int((BACK + 0.5) * P["preview_s"] * NS)  # now has run preview_s / 2 into the window
+        if self.window_start_ns is None or now < self._window_now_ns or now >= self.window_start_ns + due:
             self.publish_window()
 
     def _on_jump(self, jump) -> None:
@@ -134,8 +139,9 @@ class ReferenceNode(Node):
         P = self.params.values
         dt_ns = int(round(P["preview_dt"] * NS))
         now = max(self.get_clock().now().nanoseconds, 0)
-        start = (now // dt_ns) * dt_ns
-        count = int(math.ceil((1.0 + HEADROOM) * P["preview_s"] * NS / dt_ns - 1e-9)) + 1
+        self._window_now_ns = now
+        start = (max(now - int(BACK * P["preview_s"] * NS), 0) // dt_ns) * dt_ns
+        count = int(math.ceil((BACK + 1.0 + HEADROOM) * P["preview_s"] * NS / dt_ns - 1e-9)) + 1
         t_ns = [start + i * dt_ns for i in range(count)]
         Y, Yd, Ydd = self.trajectory.sample_many(np.array(t_ns) * 1e-9)
         self._pub.publish(reference_message(self.outputs, start, t_ns, Y, Yd, Ydd))

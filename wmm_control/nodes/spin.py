@@ -196,11 +196,18 @@ class HotLoop:
         return future.done()
 
 
-def set_realtime_priority(priority: int, logger=None) -> bool:
-    """SCHED_FIFO at ``priority`` for the calling thread (Linux); False (and an info line) where the OS does
-    not permit it. For the realtime mode's loops only: they sleep most of each period."""
+def set_realtime_priority(priority: int, logger=None, *, all_threads: bool = False) -> bool:
+    """SCHED_FIFO at ``priority`` for the calling thread (Linux), or for every thread of the process so far
+    (``all_threads``: the DDS receive and event threads too, which a CPU-bound neighbour would otherwise starve);
+    False (and an info line) where the OS does not permit it. For the realtime mode's loops only: they sleep
+    most of each period."""
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        tids = [int(t) for t in os.listdir("/proc/self/task")] if all_threads else [0]
+        for tid in tids:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            except ProcessLookupError:  # the thread ended meanwhile
+                pass
     except (AttributeError, OSError) as err:
         if logger is not None:
             logger.info(f"realtime thread priority not available ({err}): normal scheduling")

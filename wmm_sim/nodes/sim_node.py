@@ -71,6 +71,7 @@ GIVE_WAY_CHECK_S = 0.25  # [s, wall] until its first step, a sim looks this ofte
 COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is given up (a restarted one pairs)
 COMMAND_WINDOW = 64  # the partner's next sequence numbers a stamped command may carry (protocol.Partner)
 STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN on /diagnostics
+END_ACK_TIMEOUT_S = 5.0  # [s, wall] at the end, how long to wait for readers to acknowledge each stream
 
 
 def _seq(info) -> int | None:
@@ -232,6 +233,8 @@ class SimNode(Node):
         self._pending.clear()
         self.get_logger().info("starting the realtime run")
         sys.setswitchinterval(min(sys.getswitchinterval(), REALTIME_SWITCH_INTERVAL_S))
+        # the DDS threads (receiving the commands) above any CPU-bound neighbour; the stepping thread above them
+        set_realtime_priority(REALTIME_PRIORITY - 1, self.get_logger(), all_threads=True)
         self._cmd_group.claimed = True  # from now on the stepping thread takes the commands
         self._step_thread = threading.Thread(target=self._step_loop, name="wmm_sim_steps", daemon=True)
         self._step_thread.start()
@@ -328,9 +331,23 @@ class SimNode(Node):
         self.get_logger().info(f"finished: {self.k} steps ({self.k * self.plant.dt:.3f} s sim) in {wall:.2f} s "
                                f"wall, {self.k / max(wall, 1e-9):.0f} steps/s")
         self._publish_extra_metrics()
-        self._publish_last_diagnostics()
+        self._await_readers()
         if not self.finished.done():
             self.finished.set_result(self.exit_code == 0)
+        self._publish_last_diagnostics()
+
+    def _await_readers(self) -> None:
+        """At the end: wait (bounded) until every reliable reader acknowledged the last states and clocks, so that a
+        recorder gets the run's tail before the sim's writers go away."""
+        from rclpy.duration import Duration
+
+        for pub in (self._clock_pub, self._js_pub, self._odom_pub):
+            try:
+                if not pub.wait_for_all_acked(Duration(seconds=END_ACK_TIMEOUT_S)):
+                    self.events.add("end_not_acknowledged")
+            except Exception as err:  # noqa: BLE001 - the context going away at shutdown
+                self.get_logger().debug(f"end acknowledgement not awaited: {err}")
+                return
 
     def _publish_last_diagnostics(self) -> None:
         """The final counts on /diagnostics (the 1 Hz report may be up to a second old at the end)."""
@@ -400,11 +417,14 @@ class SimNode(Node):
                 self._cmd_wall = time.monotonic()
             return
         reason = self._pending.answer(dec.stamp_ns, dec.echo)
-        if reason:  # (also the controller's second answer to a re-offered state: never consumed)
-            self._log_rejected(reason)
-            return
+        if reason:
+            if self._pending.answered_before(dec.stamp_ns, dec.echo):
+                self.events.add("late_answer")  # a second answer to a re-offered state: harmless, not consumed
+            else:
+                self._log_rejected(reason)
+            return  # never consumed; the partner moves on only with an answer it took
         partner.accept(seq, now)
-        self._pending.clear()
+        self._pending.clear(answered=True)
         if self.mode == "realtime":  # the answer to t = 0: the run starts with it
             self._cmd[:] = dec.tau
             self._cmd_wall = time.monotonic()

@@ -59,13 +59,20 @@ CASES = {
 }
 
 
+# Parameters of the node layer's protocol (v2) that the headless closed loop never reads: added after the
+# recordings, left out of the fingerprint so that the pre-optimisation recordings stay the reference.
+NODE_ONLY = {"wmm_sim": ("wait_for_controller", "reoffer_period"), "wmm_controller": ("command_array",)}
+
+
 def _fingerprint(scn) -> str:
     """sha256 of what the closed loop depends on, read by the parsers (never by the code under test): the
-    scenario's parameters, the robot descriptions and their Pinocchio inertias, placements, damping and
-    armature (a contact-only edit of a robot file, which the exact-model plant ignores, keeps it)."""
+    scenario's parameters (but NODE_ONLY), the robot descriptions and their Pinocchio inertias, placements,
+    damping and armature (a contact-only edit of a robot file, which the exact-model plant ignores, keeps it)."""
     import pinocchio as pin
 
-    h = hashlib.sha256(json.dumps(scn.params, sort_keys=True, default=str).encode())
+    params = {node: {k: v for k, v in section.items() if k not in NODE_ONLY.get(node, ())}
+              for node, section in scn.params.items()}
+    h = hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode())
     for section in (scn.sim, scn.controller):
         desc = load_description(section["model.description"])
         h.update(repr((desc.platform.key, desc.steer_joints, desc.wheels, desc.arm_joints, desc.actuators,

@@ -129,7 +129,7 @@ def test_lockstep_run_survives_a_rogue_publisher(tmp_path):
     reoffers = int(events.get("events/reoffers", 0))  # each may bring one duplicate answer of the partner's
     late = int(events.get("events/late_answer", 0))  # an exact copy of the partner's last answer is one too
     assert rogue.sent["sim"] <= sum(sim.values()) + late <= rogue.sent["sim"] + reoffers, (sim, late, reoffers)
-    assert sim.get("foreign_publisher", 0) >= 3 + BURST - 64, sim  # at most the window's worth refused by content
+    assert sim.get("foreign_publisher", 0) >= 0.9 * (3 + BURST), sim  # the rest fell into the partner's window
     assert sum(ctl.values()) == rogue.sent["controller"] and ctl.get("foreign_publisher") == 2, ctl
     assert ref == {"clock_bad_stamp": 1, "clock_malformed": 1}, ref
     for node in ("wmm_sim", "wmm_controller", "wmm_reference"):  # the rogue is a second /clock publisher: ERROR

@@ -28,3 +28,41 @@ def context():
     rclpy.init(context=ctx)
     yield ctx
     rclpy.try_shutdown(context=ctx)
+
+
+
+def _processes_marked(marker: str) -> list[int]:
+    """Pids of the processes whose environment holds WMM_TEST_ID=marker (the test's children, theirs too)."""
+    want = f"WMM_TEST_ID={marker}".encode()
+    pids = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f"/proc/{entry}/environ", "rb") as f:
+                if want in f.read().split(b"\0"):
+                    pids.append(int(entry))
+        except OSError:
+            continue
+    return pids
+
+
+@pytest.fixture(autouse=True)
+def _no_process_outlives_its_test(request):
+    """Every process a test starts inherits WMM_TEST_ID; one still running after the test (a node orphaned by a
+    killed `wmm demo`, say) would join the next tests' stacks on this domain as a second controller or sim:
+    it is killed, with a warning, so that one failing test cannot make others fail."""
+    import signal
+    import warnings
+
+    marker = f"{os.getpid()}-{id(request.node)}"
+    os.environ["WMM_TEST_ID"] = marker
+    yield
+    left = _processes_marked(marker)
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    if left:
+        warnings.warn(f"{request.node.nodeid} left {len(left)} process(es) running: killed")

@@ -15,6 +15,7 @@ every node ends cleanly.
 from __future__ import annotations
 
 import math
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -117,8 +118,12 @@ def test_lockstep_run_survives_a_rogue_publisher(tmp_path):
         text = demo.communicate(timeout=60)[0]
     finally:
         rogue.close()
-        if demo.poll() is None:
-            demo.kill()
+        if demo.poll() is None:  # Ctrl-C: the demo stops its nodes (a SIGKILL would orphan them)
+            demo.send_signal(signal.SIGINT)
+            try:
+                demo.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                demo.kill()
     assert demo.returncode == 0, text
     assert t_attack_end < 5.5e9, "the attack must end before the run does"
     assert "headless check: max relative difference" in text and "differ:" not in text, text

@@ -15,7 +15,24 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
 
+import itertools  # noqa: E402
+
 import pytest  # noqa: E402 - after the environment above
+
+_DOMAIN_HOPS = itertools.count(1)
+
+
+@pytest.fixture
+def private_domain(monkeypatch):
+    """A ROS domain of this test's own (1..100, hopping from the session's by a stride of 37): the stacks of the
+    multi-process tests never see the participants earlier tests left behind (a SIGKILLed node stays on the
+    graph until its DDS lease runs out) nor each other. Set before the test creates any context or process."""
+    base = int(os.environ["ROS_DOMAIN_ID"])
+    dom = 1 + (base - 1 + 37 * next(_DOMAIN_HOPS)) % 100
+    if dom == base:
+        dom = 1 + dom % 100
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(dom))
+    return dom
 
 
 @pytest.fixture

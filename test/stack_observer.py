@@ -47,6 +47,7 @@ class Observer:
         self.values: dict[str, dict[str, str]] = {}
         self.levels: dict[str, int] = {}
         self.messages: dict[str, str] = {}
+        self.history: dict[str, list[tuple[int, str, dict[str, str]]]] = {}  # every report: (level, message, values)
         self.sim_ns = -1
         self.rows: list[tuple[int, tuple[float, ...]]] = []
         self._reader = JointStateReader()
@@ -63,6 +64,8 @@ class Observer:
                 self.values[st.hardware_id] = {kv.key: kv.value for kv in st.values}
                 self.levels[st.hardware_id] = st.level[0] if isinstance(st.level, bytes) else int(st.level)
                 self.messages[st.hardware_id] = st.message
+                self.history.setdefault(st.hardware_id, []).append(
+                    (self.levels[st.hardware_id], st.message, self.values[st.hardware_id]))
 
     def _on_clock(self, msg: Clock) -> None:
         self.sim_ns = max(self.sim_ns, msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)

@@ -25,7 +25,7 @@ NODES = ("recorder_node", "controller_node", "reference_node", "sim_node")
 ROUNDS = 20
 
 
-def test_signals_at_random_moments_exit_cleanly(tmp_path):
+def test_signals_at_random_moments_exit_cleanly(tmp_path, private_domain):
     rng = np.random.default_rng(20261215)
     strata = {n: rng.permutation(0.1 + (np.arange(ROUNDS) + rng.uniform(size=ROUNDS)) * 3.9 / ROUNDS) for n in NODES}
     failures, moments = [], {n: [] for n in NODES}

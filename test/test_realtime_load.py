@@ -28,7 +28,7 @@ DURATION = 20.0
 ZERO_EFFORT_EVENTS = ("stale_state", "invalid_state", "reference_not_covering")
 
 
-def test_realtime_1khz_with_a_busy_background_process(tmp_path):
+def test_realtime_1khz_with_a_busy_background_process(tmp_path, private_domain):
     busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     obs = Observer(clock=False)
     logs = tmp_path / "logs"

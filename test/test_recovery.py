@@ -29,7 +29,7 @@ DURATION = 3.0
 
 
 @pytest.fixture
-def stack(tmp_path):
+def stack(tmp_path, private_domain):
     """start(name, *params, tag='') → NodeProcess; all stopped (SIGINT, then harder) at the end."""
     started = []
 
@@ -79,7 +79,7 @@ def test_lockstep_resumes_after_a_node_is_killed_and_restarted(stack, victim):
           f"{ {k: v for k, v in obs.values['wmm_sim'].items() if k.startswith(('events/', 'rejected/'))} }")
 
 
-def test_a_second_sim_refuses_to_start_and_the_first_run_is_unchanged(tmp_path):
+def test_a_second_sim_refuses_to_start_and_the_first_run_is_unchanged(tmp_path, private_domain):
     obs = Observer(clock=False)  # every internals row must be seen: no per-step /clock callback beside them
     others = [start_node(n, CONFIG, tmp_path / "logs") for n in ("reference_node", "controller_node")]
     first = second = None
@@ -90,8 +90,9 @@ def test_a_second_sim_refuses_to_start_and_the_first_run_is_unchanged(tmp_path):
         second = start_node("sim_node", CONFIG, tmp_path / "logs", tag="_2")
         assert obs.spin_until(lambda: not second.alive(), 60.0) and second.returncode == 1, second.tail()
         assert "refusing to start" in second.log.read_text()
-        assert obs.spin_until(lambda: "/wmm_sim, /wmm_sim" in obs.values.get("wmm_controller", {}).get(
-            "clock_error", ""), 5.0), obs.values.get("wmm_controller")
+        for node in ("wmm_controller", "wmm_reference"):  # while the second sim was there, every node said so
+            assert any(level == 2 and "/wmm_sim, /wmm_sim" in values.get("clock_error", "")
+                       for level, _, values in obs.history.get(node, [])), (node, obs.messages)
         obs.spin_for(0.5)
         assert first.alive()
     finally:

@@ -42,12 +42,6 @@ class Rogue(Observer):
     def __init__(self) -> None:
         super().__init__("rogue")
         n = self.node
-        # KEEP_ALL: a KEEP_LAST writer drops its own unacknowledged samples in a burst; these must all arrive
-        self.jcmd = n.create_publisher(JointState, qos.JOINT_COMMANDS, qos.COMMAND_READER_QOS)
-        self.array = n.create_publisher(Float64MultiArray, qos.COMMANDS, qos.COMMAND_QOS)
-        self.js = n.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
-        self.odom = n.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
-        self.clock = n.create_publisher(type_of_clock(), qos.CLOCK, qos.CLOCK_QOS)
         self.state = None  # stamp of the newest /joint_states
         self.frame_id = "0" * 20  # header.frame_id of the controller's newest command
         n.create_subscription(JointState, qos.JOINT_STATES, self._on_state, qos.STATE_QOS)
@@ -64,6 +58,20 @@ class Rogue(Observer):
         msg = JointState(name=list(names), effort=[float(x) for x in effort])
         msg.header.stamp, msg.header.frame_id = self.state, self.frame_id
         return msg
+
+    def arm(self) -> None:
+        """The rogue's publishers, created mid-run (a publisher of /clock before the start is a second sim: the sim
+        would rightly refuse to start), and matched to their readers before anything is sent."""
+        n = self.node
+        # KEEP_ALL: a KEEP_LAST writer drops its own unacknowledged samples in a burst; these must all arrive
+        self.jcmd = n.create_publisher(JointState, qos.JOINT_COMMANDS, qos.COMMAND_READER_QOS)
+        self.array = n.create_publisher(Float64MultiArray, qos.COMMANDS, qos.COMMAND_QOS)
+        self.js = n.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
+        self.odom = n.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
+        self.clock = n.create_publisher(type_of_clock(), qos.CLOCK, qos.CLOCK_QOS)
+        readers = {self.jcmd: 1, self.array: 1, self.js: 2, self.odom: 2, self.clock: 2}  # sim; controller, recorder;
+        assert self.spin_until(lambda: all(p.get_subscription_count() >= k for p, k in readers.items()), 30.0)
+        self.spin_for(0.3)  # (the reference node and the recorder read /clock)
 
     def attack(self) -> None:
         """Every kind of bad message once, then the burst."""
@@ -101,7 +109,7 @@ def type_of_clock():
     return Clock
 
 
-def test_lockstep_run_survives_a_rogue_publisher(tmp_path):
+def test_lockstep_run_survives_a_rogue_publisher(tmp_path, private_domain):
     out = tmp_path / "run"
     demo = subprocess.Popen([WMM, "demo", "--config", "config/default.yaml", "--duration", "6", "--check-headless",
                              "--no-figures", "--no-progress", "--out", str(out)],
@@ -111,6 +119,7 @@ def test_lockstep_run_survives_a_rogue_publisher(tmp_path):
         assert rogue.spin_until(lambda: rogue.state is not None and rogue.sim_ns >= 500_000_000
                                 or demo.poll() is not None, 120.0), "the run did not start"
         assert demo.poll() is None, demo.communicate()[0]
+        rogue.arm()
         rogue.attack()
         t_attack_end = rogue.sim_ns
         rogue.spin_until(lambda: demo.poll() is not None, 200.0)
@@ -138,7 +147,8 @@ def test_lockstep_run_survives_a_rogue_publisher(tmp_path):
     assert sum(ctl.values()) == rogue.sent["controller"] and ctl.get("foreign_publisher") == 2, ctl
     assert ref == {"clock_bad_stamp": 1, "clock_malformed": 1}, ref
     for node in ("wmm_sim", "wmm_controller", "wmm_reference"):  # the rogue is a second /clock publisher: ERROR
-        assert rogue.levels.get(node) == 2 and "/rogue" in rogue.values[node]["clock_error"], (node, rogue.messages)
+        assert any(level == 2 and "/rogue" in values.get("clock_error", "")
+                   for level, _, values in rogue.history.get(node, [])), (node, rogue.messages)
     logs = out / "logs"
     for log in logs.glob("*.log"):
         assert "Traceback" not in log.read_text(errors="replace"), log

@@ -20,7 +20,10 @@ def clock_publishers(node: Node) -> list[str]:
 
 
 def clock_error(node: Node) -> str:
-    """'' when at most one node publishes /clock, else the ERROR text naming them (two sims share a name)."""
+    """'' when at most one node publishes /clock, else the ERROR text naming them (two sims share a name).
+    Cheap in the normal case (a count from the graph cache; the names only when there are two or more)."""
+    if node.count_publishers(node.resolve_topic_name(qos.CLOCK)) <= 1:
+        return ""
     pubs = clock_publishers(node)
     if len(pubs) <= 1:
         return ""

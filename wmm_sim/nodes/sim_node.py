@@ -72,6 +72,7 @@ COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is gi
 COMMAND_WINDOW = 64  # the partner's next sequence numbers a stamped command may carry (protocol.Partner)
 STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN on /diagnostics
 END_ACK_TIMEOUT_S = 5.0  # [s, wall] at the end, how long to wait for readers to acknowledge each stream
+REFUSE_LINGER_S = 2.0  # [s, wall] a sim refusing to start stays (idle, ERROR) this long before it exits
 
 
 def _seq(info) -> int | None:
@@ -156,7 +157,7 @@ class SimNode(Node):
         self._step_timer = None  # (kept for subclasses; the realtime steps run on _step_thread)
         self._step_thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._locked(self.publish_diagnostics), clock=steady)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics_timer, clock=steady)
         self.get_logger().info(f"{self.mode} sim, plant {plant.name}, dt {plant.dt} s, "
                                f"duration {P['duration']} s: waiting for the controller")
 
@@ -218,11 +219,16 @@ class SimNode(Node):
         """Another sim runs on this domain: never step (ERROR, exit 1)."""
         self._handshake_timer.cancel()
         self._pending.clear()
-        self.get_logger().error(f"{why}: refusing to start")
+        self.get_logger().error(f"{why}: refusing to start (exiting in {REFUSE_LINGER_S:g} s)")
         self.exit_code = 1
         stamp = TimeMsg()
         self._diag_pub.publish(diagnostic_array(stamp, NODE_NAME, DiagnosticStatus.ERROR, f"not started: {why}",
                                                 [("sim_time_s", "0.000000"), ("steps", "0")]))
+        # stay on the graph a little, never stepping: every node's once-a-second report shows the second sim
+        self._refuse_timer = self.create_timer(REFUSE_LINGER_S, self._end_refused, clock=self._steady)
+
+    def _end_refused(self) -> None:
+        self._refuse_timer.cancel()
         if not self.finished.done():
             self.finished.set_result(False)
 
@@ -251,11 +257,12 @@ class SimNode(Node):
                 return f"a controller publishing {qos.JOINT_COMMANDS}"
             if self._jcmd_sub.get_publisher_count() < len(pubs):
                 return f"DDS to match the publishers of {qos.JOINT_COMMANDS}"
-            controllers = {i.node_name for i in pubs}
-            for topic in (qos.JOINT_STATES, qos.ODOM):
-                absent = controllers - {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}
-                if absent:
-                    return f"{', '.join(sorted(absent))} to subscribe to {topic}"
+            # a controller: a publisher of joint_commands that also reads both state topics (others, e.g. a
+            # stray `ros2 topic pub`, are not waited for: their commands are refused as foreign)
+            readers = [{i.node_name for i in self.get_subscriptions_info_by_topic(topic)}
+                       for topic in (qos.JOINT_STATES, qos.ODOM)]
+            if not {i.node_name for i in pubs} & readers[0] & readers[1]:
+                return f"a node publishing {qos.JOINT_COMMANDS} to subscribe to {qos.JOINT_STATES} and {qos.ODOM}"
         for name in self.params.values["wait_for_subscribers"]:
             for topic in qos.STACK_STREAMS:
                 if name not in {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}:
@@ -569,6 +576,13 @@ class SimNode(Node):
         if log_due(n):  # 1st, 2nd, 4th, 8th, ... occurrence: rate-limited by doubling
             self.get_logger().warning(f"refused a command ({reason}, {n} so far)")
 
+    def _on_diagnostics_timer(self) -> None:
+        """About once a second: the graph check outside the lock (the realtime stepping thread needs it), then
+        the report under it."""
+        self.clock_error = clock_error(self)
+        with self._lock:
+            self.publish_diagnostics()
+
     def publish_diagnostics(self) -> None:
         """One /diagnostics report (the timer calls it about once a second)."""
         now = time.monotonic()
@@ -577,7 +591,6 @@ class SimNode(Node):
         self._diag_sim0, self._diag_wall0 = t, now
         pend = self._pending
         waited = now - pend.since_s if pend.waiting else 0.0
-        self.clock_error = clock_error(self)
         values = [("mode", self.mode), ("plant", self.plant.name), ("sim_time_s", f"{t:.6f}"),
                   ("steps", str(self.k)), ("realtime_factor", f"{rtf:.3f}"), ("paused", str(self.paused)),
                   ("waiting_for", self._waiting_for), ("watchdog_active", str(self.watchdog_active)),

@@ -29,7 +29,8 @@ ZERO_EFFORT_EVENTS = ("stale_state", "invalid_state", "reference_not_covering")
 
 
 def test_realtime_1khz_with_a_busy_background_process(tmp_path, private_domain):
-    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"],  # a normal process (not a realtime one)
+                            preexec_fn=lambda: os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0)))
     obs = Observer(clock=False)
     logs = tmp_path / "logs"
     nodes = [start_node("reference_node", CONFIG, logs), start_node("controller_node", CONFIG, logs, "mode:=realtime")]

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 from nav_msgs.msg import Odometry
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -99,7 +100,14 @@ class Rogue(Observer):
         for i in range(BURST):
             if i % 200 == 0:
                 self.executor.spin_once(timeout_sec=0.0)  # keep copying the newest stamp and echo
-            self.jcmd.publish(self.command())
+            for _ in range(100):  # a full KEEP_ALL history makes publish fail after its blocking time: retry
+                try:
+                    self.jcmd.publish(self.command())
+                    break
+                except RCLError:
+                    self.spin_for(0.01)
+            else:
+                raise AssertionError(f"the sim took none of the rogue's commands for 1 s (message {i})")
         self.sent["sim"] += BURST
 
 

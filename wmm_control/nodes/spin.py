@@ -45,6 +45,7 @@ __all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "drain", "hot_loop_en
 SPIN_SLICE_S = 0.1  # [s] spin in slices, checking for shutdown and stop requests (SIGINT, SIGTERM) in between
 HOT_SLICE_S = 0.02  # [s, wall] hot loop: the executor serves the node's other entities at least this often
 HOT_MAX_CALLBACKS = 16  # hot loop: at most this many executor callbacks per slice (then the hot path again)
+_NODE_PROCESS = {"own": False}  # set by run_main: the node owns its process (process-wide scheduling allowed)
 
 
 def make_executor(context: Context | None = None):
@@ -198,9 +199,12 @@ class HotLoop:
 
 def set_realtime_priority(priority: int, logger=None, *, all_threads: bool = False) -> bool:
     """SCHED_FIFO at ``priority`` for the calling thread (Linux), or for every thread of the process so far
-    (``all_threads``: the DDS receive and event threads too, which a CPU-bound neighbour would otherwise starve);
-    False (and an info line) where the OS does not permit it. For the realtime mode's loops only: they sleep
-    most of each period."""
+    (``all_threads``: the DDS receive and event threads too, which a CPU-bound neighbour would otherwise starve;
+    only in a node's own process, :func:`run_main` — a node in a test's or an application's process leaves that
+    process and the children it starts later, which inherit the policy, alone); False (and an info line) where
+    the OS does not permit it. For the realtime mode's loops only: they sleep most of each period."""
+    if all_threads and not _NODE_PROCESS["own"]:
+        return False
     try:
         tids = [int(t) for t in os.listdir("/proc/self/task")] if all_threads else [0]
         for tid in tids:
@@ -232,6 +236,7 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
     WmmError at start-up (one line on stderr).
     """
     exits.install()
+    _NODE_PROCESS["own"] = True
     node = executor = None
     try:
         from rclpy.signals import SignalHandlerOptions

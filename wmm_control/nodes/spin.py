@@ -199,11 +199,12 @@ class HotLoop:
 
 def set_realtime_priority(priority: int, logger=None, *, all_threads: bool = False) -> bool:
     """SCHED_FIFO at ``priority`` for the calling thread (Linux), or for every thread of the process so far
-    (``all_threads``: the DDS receive and event threads too, which a CPU-bound neighbour would otherwise starve;
-    only in a node's own process, :func:`run_main` — a node in a test's or an application's process leaves that
-    process and the children it starts later, which inherit the policy, alone); False (and an info line) where
-    the OS does not permit it. For the realtime mode's loops only: they sleep most of each period."""
-    if all_threads and not _NODE_PROCESS["own"]:
+    (``all_threads``: the DDS receive and event threads too, which a CPU-bound neighbour would otherwise starve);
+    False (and an info line) where the OS does not permit it. Only in a node's own process (:func:`run_main`): a
+    node built inside a test's or an application's process leaves that process's scheduling alone (its other
+    threads, and the children it starts later, which inherit the policy). For the realtime mode's loops only:
+    they sleep most of each period."""
+    if not _NODE_PROCESS["own"]:
         return False
     try:
         tids = [int(t) for t in os.listdir("/proc/self/task")] if all_threads else [0]

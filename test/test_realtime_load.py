@@ -4,9 +4,12 @@ one background process busy-looping for the whole run.
 The sim starts stepping only once the controller answered the state of t = 0 (so no zero-effort tick at
 start-up); the controller's state readers keep only the newest sample (never a backlog). Required: the run
 completes, 0 PPF violations in every internals row received, no divergence (the error ends inside the
-envelope's steady band, the weights finite), no zero-effort tick while the sim runs (no stale, invalid or
-uncovered tick, no watchdog trip). Printed: how often the controller was more than 2 periods behind or
-skipped a period, and the machine's load.
+envelope's steady band, the weights finite), no zero-effort command from the controller while the sim runs
+(no stale, invalid or uncovered tick). The sim's watchdog — zero effort when the newest command is older than
+command_timeout = 50 ms, the safety net for a silent controller — may catch one hiccup of a shared VM (a few
+steps) but not a systematic stall: at most 0.5 % of the steps (a 50 ms stall every second, as RT throttling
+of a mis-scheduled stack gave, is ~5 %). Printed: how often the controller was more than 2 periods behind or
+skipped a period, the watchdog's zero-effort steps, and the machine's load.
 """
 
 from __future__ import annotations
@@ -48,7 +51,8 @@ def test_realtime_1khz_with_a_busy_background_process(tmp_path, private_domain):
     s, c = obs.values["wmm_sim"], obs.values["wmm_controller"]
     print(f"\nsim: {s}\ncontroller: {c}")
     assert int(s["steps"]) == round(DURATION / 0.001)
-    assert "events/watchdog_trips" not in s, s
+    watchdog_steps = int(s["watchdog_steps"])
+    assert watchdog_steps <= 0.005 * DURATION / 0.001, s
     for event in ZERO_EFFORT_EVENTS:
         assert f"events/{event}" not in c, c
     assert not [k for k in c if k.startswith("rejected/")], c
@@ -66,4 +70,5 @@ def test_realtime_1khz_with_a_busy_background_process(tmp_path, private_domain):
     print(f"\nrealtime 1 kHz, {DURATION:g} s, busy background process, load {load[0]:.2f}: {ticks} law ticks, "
           f"{behind} ({behind / ticks:.2%}) on a state > 2 periods old, {skipped} periods skipped "
           f"({skipped / (ticks + skipped):.1%}); sim step period p99 {s.get('step_period_p99_us')} us, "
-          f"overruns {s.get('events/overruns', 0)}; max |e| last 2 s {np.abs(e[late]).max(axis=0).round(4)}")
+          f"overruns {s.get('events/overruns', 0)}; watchdog: {s.get('events/watchdog_trips', 0)} trips, "
+          f"{watchdog_steps} zero-effort steps; max |e| last 2 s {np.abs(e[late]).max(axis=0).round(4)}")

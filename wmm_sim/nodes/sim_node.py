@@ -143,6 +143,7 @@ class SimNode(Node):
         self._cmd = np.zeros(desc.p)  # realtime: newest command and its arrival [s, monotonic]
         self._cmd_wall: float | None = None
         self.watchdog_active = False
+        self.watchdog_steps = 0  # realtime: steps applied with zero effort by the watchdog (since the start)
         self.rejected = Counters()
         self.events = Counters()
         self._stats = LoopStats("step")
@@ -472,6 +473,8 @@ class SimNode(Node):
                 self.get_logger().warning("no fresh command: applying zero effort (watchdog)")
             else:
                 self.get_logger().info("commands are back")
+        if not fresh:
+            self.watchdog_steps += 1
         return self._cmd if fresh else self._zero
 
     def _on_step_timer(self) -> None:
@@ -594,6 +597,7 @@ class SimNode(Node):
         values = [("mode", self.mode), ("plant", self.plant.name), ("sim_time_s", f"{t:.6f}"),
                   ("steps", str(self.k)), ("realtime_factor", f"{rtf:.3f}"), ("paused", str(self.paused)),
                   ("waiting_for", self._waiting_for), ("watchdog_active", str(self.watchdog_active)),
+                  ("watchdog_steps", str(self.watchdog_steps)),
                   ("answer_wait_s", f"{waited:.3f}"), ("controller_pairings", str(self._jcmd_partner.pairings)),
                   ("clock_error", self.clock_error),
                   *self._stats.report(), *self.rejected.items_as("rejected"), *self.events.items_as("events")]

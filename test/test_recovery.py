@@ -25,7 +25,7 @@ from wmm_control.scenario import load_scenario
 pytestmark = pytest.mark.timeout(240)
 
 CONFIG = Path("config/paper_fig5_9.yaml").resolve()
-DURATION = 3.0
+DURATION = 6.0  # the last window of a killed reference node reaches ~1 s ahead: the run must outlast it
 
 
 @pytest.fixture

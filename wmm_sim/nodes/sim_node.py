@@ -349,9 +349,11 @@ class SimNode(Node):
         recorder gets the run's tail before the sim's writers go away."""
         from rclpy.duration import Duration
 
+        deadline = time.monotonic() + END_ACK_TIMEOUT_S  # one deadline for all (a dead reader never acknowledges)
         for pub in (self._clock_pub, self._js_pub, self._odom_pub):
             try:
-                if not pub.wait_for_all_acked(Duration(seconds=END_ACK_TIMEOUT_S)):
+                left = max(deadline - time.monotonic(), 0.0)
+                if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
                     self.events.add("end_not_acknowledged")
             except Exception as err:  # noqa: BLE001 - the context going away at shutdown
                 self.get_logger().debug(f"end acknowledgement not awaited: {err}")

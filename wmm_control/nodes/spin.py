@@ -202,9 +202,9 @@ def set_realtime_priority(priority: int, logger=None, *, all_threads: bool = Fal
     (``all_threads``: the DDS receive and event threads too, which a CPU-bound neighbour would otherwise starve);
     False (and an info line) where the OS does not permit it. Only in a node's own process (:func:`run_main`): a
     node built inside a test's or an application's process leaves that process's scheduling alone (its other
-    threads, and the children it starts later, which inherit the policy). For the realtime mode's loops only:
-    they sleep most of each period."""
-    if not _NODE_PROCESS["own"]:
+    threads, and the children it starts later, which inherit the policy); never with WMM_REALTIME_PRIORITY=0. For
+    the realtime mode's loops only: they sleep most of each period."""
+    if not _NODE_PROCESS["own"] or os.environ.get("WMM_REALTIME_PRIORITY", "1") == "0":
         return False
     try:
         tids = [int(t) for t in os.listdir("/proc/self/task")] if all_threads else [0]

@@ -57,7 +57,6 @@ class Reason(str, Enum):
     ODOM_BAD_QUATERNION = "odom_bad_quaternion"
     STATE_STAMP_MISMATCH = "state_stamp_mismatch"  # /joint_states and /odom of different stamps
     STATE_STAMP_PAST = "state_stamp_past"
-    STATE_STAMP_FUTURE = "state_stamp_future"  # realtime: stamped after the newest /clock
     # /reference (controller)
     REFERENCE_WRONG_NAMES = "reference_wrong_names"
     REFERENCE_EMPTY = "reference_empty"

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import signal
 
-__all__ = ["install", "requested", "received", "ignore"]
+__all__ = ["install", "requested", "ignore"]
 
 _state: dict = {"signal": None}
 
@@ -34,11 +34,6 @@ def install() -> None:
 def requested() -> bool:
     """Whether a SIGINT or SIGTERM came since :func:`install`."""
     return _state["signal"] is not None
-
-
-def received() -> int | None:
-    """The first signal that came (its number), or None."""
-    return _state["signal"]
 
 
 def ignore() -> None:

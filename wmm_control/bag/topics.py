@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
+from wmm_control.protocol import Reason, read_clock_ns, stamp_ok
+
 from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM,
                                 RECORDED_DEPTH, REFERENCE)
 
@@ -86,18 +88,15 @@ header_stamp_ns = clock_ns
 
 
 def valid_clock_ns(data: bytes | memoryview) -> int | None:
-    """:func:`clock_ns` of a serialized Clock that is exactly a valid sim time, else None (never raises)."""
-    if len(data) != 12:
-        return None
-    return valid_header_stamp_ns(data)
+    """:func:`wmm_control.protocol.read_clock_ns`, with None for a refused /clock (never raises)."""
+    t = read_clock_ns(data)
+    return None if isinstance(t, Reason) else t
 
 
 def valid_header_stamp_ns(data: bytes | memoryview) -> int | None:
     """The header stamp [ns] of a serialized message starting with a std_msgs/Header, None when it is no time
-    (sec < 0, nanosec >= 1e9) or the bytes are too short (never raises)."""
+    (:func:`wmm_control.protocol.stamp_ok`) or the bytes are too short (never raises)."""
     if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
         return None
     sec, nsec = (_CLOCK if data[1] & 1 else _CLOCK_BE).unpack_from(data, 4)
-    if sec < 0 or nsec >= 1_000_000_000:
-        return None
-    return sec * 1_000_000_000 + nsec
+    return sec * 1_000_000_000 + nsec if stamp_ok(sec, nsec) else None

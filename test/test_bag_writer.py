@@ -75,7 +75,7 @@ def test_stamper_gives_the_sim_time_in_force_at_publication():
     messages are processed in; pending ones resolve on the next /clock or on flush."""
     s = SimClockStamper()
     assert s.stamp(5, "before any clock") == []  # waits for a clock
-    assert s.clock(10, 7) == [(7, "before any clock")]  # published before the first clock: its time
+    assert s.clock(10, 0) == [(0, "before any clock")]  # before a first /clock of t = 0: sim time 0 (exact)
     s2 = SimClockStamper()
     s2.clock(100, 0)
     assert s2.stamp(150, "state 0") == []  # published after the newest clock: pending
@@ -84,8 +84,21 @@ def test_stamper_gives_the_sim_time_in_force_at_publication():
     assert s2.stamp(250, "command 1") == []
     assert s2.flush() == [(1000, "command 1")]
     assert s2.pending == 0
+
+
+def test_stamper_never_gives_time_zero_to_a_late_joiner():
+    """A recorder joining a running stack (first /clock t = 186 s) cannot know the sim time of what was published
+    before that /clock: None (the recorder then takes the header stamp or drops it), never 0; without any
+    /clock the time is unknown too, and a periodic flush keeps such messages waiting."""
+    s = SimClockStamper()
+    assert s.stamp(5, "old") == []
+    assert s.clock(10, 186_000_000_000) == [(None, "old")]
+    assert s.stamp(7, "processed late, published before the first clock") == [
+        (None, "processed late, published before the first clock")]
+    assert s.stamp(12, "after") == [] and s.flush() == [(186_000_000_000, "after")]
     s3 = SimClockStamper()
-    assert s3.stamp(1, "x") == [] and s3.flush() == [(0, "x")]  # no clock at all: time 0
+    assert s3.stamp(1, "x") == [] and s3.flush(before_src_ns=100) == [] and s3.pending == 1
+    assert s3.flush() == [(None, "x")]
 
 
 def test_clock_ns_reads_cdr_in_place():

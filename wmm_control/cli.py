@@ -22,6 +22,7 @@ SUBCOMMANDS = {
     "analyze": "metrics.json + the paper's figures from a bag",
     "replay": "play a bag onto DDS with its timing",
     "bench": "performance figures as JSON",
+    "bag": "bag maintenance: `wmm bag repair BAG` after a kill or crash",
 }
 
 

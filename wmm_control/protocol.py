@@ -25,16 +25,24 @@ Every node applies the same rules (docs/protocol.md is the contract in prose):
 - **The limit**: a writer that reads the sequence numbers in the message info of the states and numbers its
   own commands into the partner's window can still pass for the partner: without DDS-Security (these
   wheels have none) nothing in-band proves who wrote a sample.
+- **The end of a run** (:class:`EndOfRun`): before its writers go away, the sim publishes one status
+  ``wmm_sim: end_of_run`` on /diagnostics: its mode, why it ended, the stamp of the last state and, per
+  stream, how many samples its writer published (= the sequence number of its last sample). A recorder
+  holds the whole run when each of its partners on those streams reached that number and, in lockstep, it
+  holds the command and internals answering the last state; what is missing then is lost, counted.
+- **Losses per writer** (:class:`SeqTracks`): with several writers on a topic, a message's number continues
+  one of their numberings; a gap is counted only where no writer's numbering continues.
 - **Rate-limited logs** (:func:`log_due`): the 1st, 2nd, 4th, 8th, … occurrence of a reason is logged.
 """
 
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass, field
 from enum import Enum
 
 __all__ = ["Reason", "NS", "stamp_ok", "read_clock_ns", "Partner", "PendingState", "log_due", "echo_of",
-           "ECHO_WIDTH"]
+           "ECHO_WIDTH", "EndOfRun", "END_OF_RUN_STATUS", "SeqTracks"]
 
 NS = 1_000_000_000
 ECHO_WIDTH = 20  # digits of the echo in a command's header.frame_id (a uint64 in decimal, zero-padded)
@@ -218,3 +226,89 @@ class PendingState:
         """Whether (stamp, echo) answers the state answered last (a second answer to one of its re-offers)."""
         prev = self.previous
         return prev is not None and stamp_ns == prev[0] and echo is not None and prev[1] <= echo <= prev[2]
+
+
+END_OF_RUN_STATUS = "wmm_sim: end_of_run"  # the DiagnosticStatus name of the sim's end-of-run announcement
+_PUBLISHED = "published:"
+
+
+@dataclass
+class EndOfRun:
+    """The sim's end-of-run announcement (module docstring): what a complete record of the run holds."""
+
+    mode: str
+    reason: str  # "finished" | "plant_error" | "stopped"
+    last_stamp_ns: int | None  # stamp of the last state published (None: none was)
+    published: dict[str, int] = field(default_factory=dict)  # topic -> samples its writer published
+
+    def values(self) -> list[tuple[str, str]]:
+        """The status' key-value pairs."""
+        last = "" if self.last_stamp_ns is None else str(self.last_stamp_ns)
+        return [("mode", self.mode), ("reason", self.reason), ("last_stamp_ns", last),
+                *((f"{_PUBLISHED}{t}", str(n)) for t, n in sorted(self.published.items()))]
+
+    @classmethod
+    def from_values(cls, values: dict[str, str]) -> "EndOfRun | None":
+        """Parsed back from the key-value pairs; None when they are not an announcement."""
+        try:
+            last = values.get("last_stamp_ns", "")
+            published = {k[len(_PUBLISHED):]: int(v) for k, v in values.items() if k.startswith(_PUBLISHED)}
+            if any(n < 0 for n in published.values()):
+                return None
+            return cls(values["mode"], values.get("reason", ""), int(last) if last else None, published)
+        except (KeyError, ValueError):
+            return None
+
+
+class SeqTracks:
+    """Samples lost per writer on one topic, told apart by their publication sequence numbers (no GIDs).
+
+    Each writer numbers its samples 1, 2, 3, …; the messages of a topic form one track per writer. A message
+    numbered ``seq`` continues the track whose last number is ``seq - 1`` (the most recently active one when
+    several are); without one, it continues the nearest track below it within ``max_gap``, and the numbers
+    skipped are lost; without that either, it starts a track (a new writer, or one the reader joined late:
+    what it sent before is not counted). Tracks never time out (a paused run resumes its own numbering);
+    beyond ``max_tracks`` the longest-silent one is dropped.
+
+    The *partner* (the experiment's writer, as :class:`Partner` but tracking every writer) is the first
+    track, and the track of the next message after it has been silent for ``timeout_s``.
+    """
+
+    def __init__(self, *, max_gap: int = 10_000, max_tracks: int = 16, timeout_s: float = 2.0) -> None:
+        self.max_gap, self.max_tracks, self.timeout_s = int(max_gap), int(max_tracks), float(timeout_s)
+        self._tracks: list[list] = []  # [last seq, last use (a counter), id, last time [s]]
+        self._use = 0
+        self._ids = 0
+        self.lost = 0
+        self.partner: list | None = None
+        self.pairings = 0
+
+    @property
+    def partner_last(self) -> int | None:
+        """The partner's last sequence number (None before the first message)."""
+        return None if self.partner is None else self.partner[0]
+
+    def add(self, seq: int, now_s: float = 0.0) -> tuple[bool, int]:
+        """Account for the message numbered ``seq``: (whether it is the partner's, samples lost just before it)."""
+        self._use += 1
+        best, gap = None, 0
+        for track in self._tracks:
+            last = track[0]
+            if last == seq - 1:
+                if best is None or gap or track[1] > best[1]:
+                    best, gap = track, 0
+            elif last < seq <= last + self.max_gap and (best is None or (gap and last > best[0])):
+                best, gap = track, seq - last - 1
+        if best is None:
+            if len(self._tracks) >= self.max_tracks:
+                oldest = min((t for t in self._tracks if t is not self.partner), key=lambda t: t[1])
+                self._tracks.remove(oldest)
+            self._ids += 1
+            best = [seq, 0, self._ids, now_s]
+            self._tracks.append(best)
+        if self.partner is None or (best is not self.partner and now_s - self.partner[3] > self.timeout_s):
+            self.partner = best
+            self.pairings += 1
+        best[0], best[1], best[3] = seq, self._use, now_s
+        self.lost += gap
+        return best is self.partner, gap

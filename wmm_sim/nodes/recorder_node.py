@@ -14,8 +14,23 @@
   and DDS sequence numbers are checked: a gap is reported (log and ``custom_data['wmm.lost']``).
 - The parameters in force of wmm_sim, wmm_reference and wmm_controller are fetched through their parameter
   services and stored in ``custom_data['wmm.params']`` as a params file; /parameter_events records changes.
-- Ends when the sim goes away (its /clock publisher disappears), on Ctrl-C or on SIGTERM: in every case it
-  drains what DDS has already delivered, then writes the index and metadata.yaml.
+- **Complete by construction**: before its writers go away the sim announces the end of the run
+  (:class:`~wmm_control.protocol.EndOfRun` on /diagnostics: per stream, how many samples it published, and
+  the last state's stamp). The recorder ends when its partner on each of those streams reached that number
+  and, in lockstep, it holds the command and the internals answering the last state; what is still missing
+  after ``end_timeout_s`` without progress is counted in ``wmm.lost``. Without an announcement (a sim that
+  crashed or was killed) it ends when the sim's /clock publisher is gone, after draining what DDS delivered.
+  On Ctrl-C or SIGTERM it drains what DDS has already delivered. Then it writes the index and metadata.yaml.
+- **Losses per writer** (:class:`~wmm_control.protocol.SeqTracks`): a gap in one writer's numbering is a
+  loss; a second writer on a topic is never a gap. ``wmm.foreign`` counts messages of another writer on the
+  experiment's own streams (not recorded).
+- **Sim time for a late joiner**: a message published before the first /clock the recorder saw has bag time
+  0 only when that first /clock is t = 0 (the recorder was there first); otherwise its header stamp, or it is
+  not recorded (``wmm.dropped``). Never bag time 0 for a message of a running stack.
+- **A full disk or a write error** (:class:`~wmm_control.bag.writer.BagWriter`): the bag is closed at once
+  with a valid index and metadata.yaml for what it holds, one ERROR line names it and what was not written,
+  and the recorder exits 1. Chunks reach the disk every 0.25 s of bag time: after a SIGKILL, ``wmm bag
+  repair`` recovers all but the last chunk.
 """
 
 from __future__ import annotations
@@ -35,18 +50,19 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_from_rclpy, subscription_qos
-from wmm_control.bag.topics import (CLOCK, DEFAULT_TOPICS, READY_TOPICS, REFERENCE, STACK_TOPICS, valid_clock_ns,
-                                    valid_header_stamp_ns)
+from wmm_control.bag.topics import (CLOCK, DEFAULT_TOPICS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, READY_TOPICS,
+                                    REFERENCE, STACK_TOPICS, valid_clock_ns, valid_header_stamp_ns)
 from wmm_control.bag.writer import BagWriter, SimClockStamper
 from wmm_control.errors import ConfigError
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
-from wmm_control.protocol import Partner
+from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, SeqTracks
 from wmm_control.scenario import nest
 
 __all__ = ["RecorderNode", "RECORDER_PARAMS", "main", "bag_name"]
@@ -73,15 +89,22 @@ RECORDER_PARAMS = [
     ParamSpec("drain_s", FLOAT, 0.3, "at the end, keep receiving until idle for this long [s, wall]", 0.0, 10.0),
     ParamSpec("stamp_tolerance_s", FLOAT, 5.0, "a header stamp further than this from the sim time at publication "
               "is not used as bag time [s]", 0.0, float("inf")),
+    ParamSpec("end_timeout_s", FLOAT, 10.0, "after the sim's end-of-run announcement, give up waiting for missing "
+              "messages after this long without progress [s, wall]", 0.0, 600.0),
+    ParamSpec("chunk_s", FLOAT, 0.25, "MCAP chunks span at most this much bag time (each is flushed to disk as it "
+              "closes: a kill loses at most the open one) [s]", 0.01, 60.0),
 ]
 
 _SEQ_CHECKED = {"/clock", "/joint_states", "/odom", "/wmm_controller/commands", "/wmm_controller/joint_commands",
                 "/wmm_controller/internals"}
-# The experiment's own streams: a message from another writer than the one paired with (protocol.Partner) is
+# The experiment's own streams: a message from another writer than the one paired with (protocol.SeqTracks) is
 # not recorded (a second sim, a rogue); on the command topics it is recorded (the analysis does not use it).
 _PARTNERED = {"/clock", "/joint_states", "/odom", "/wmm_controller/internals"}
 PARTNER_WINDOW = 10_000  # sequence numbers: a gap up to this is a loss of the partner's, beyond it another writer
 PARTNER_TIMEOUT_S = 2.0  # [s, wall] a writer silent this long is given up (a restarted node pairs anew)
+END_MAX_S = 120.0  # [s, wall] after an announcement, the longest wait for the missing messages (even with progress)
+PENDING_MAX = 200_000  # messages waiting for their /clock at most (more: dropped, counted)
+_ANSWERS = (JOINT_COMMANDS, INTERNALS)  # lockstep: the last state's answer and law tick must be in the bag
 
 
 def bag_name(scenario: str, when: datetime.datetime | None = None) -> str:
@@ -128,7 +151,8 @@ class RecorderNode(Node):
         except re.error as err:
             raise ConfigError(f"{NODE_NAME}: regex / exclude: not a regular expression ({err})") from err
         self.bag = BagWriter(self._bag_path(), storage=self.p["storage"], compression=self.p["compression"],
-                             min_free_mb=self.p["min_free_mb"])
+                             min_free_mb=self.p["min_free_mb"], chunk_s=self.p["chunk_s"])
+        self.bag.before_close = self._store_summary
         try:
             self._setup(scenario_text)
         except BaseException:
@@ -149,10 +173,16 @@ class RecorderNode(Node):
         self._types: dict[str, str] = {}
         self._stamped: set[str] = set()
         self._tol_ns = int(self.p["stamp_tolerance_s"] * 1e9)
-        self._partners: dict[str, Partner] = {}
+        self._tracks: dict[str, SeqTracks] = {}
         self.lost: dict[str, int] = {}
         self.foreign: dict[str, int] = {}
         self.refused: dict[str, int] = {}
+        self.dropped: dict[str, int] = {}  # no sim time known to place them (a late joiner's first messages)
+        self.end: EndOfRun | None = None  # the sim's end-of-run announcement
+        self._end_s = 0.0  # when it came [s, monotonic]
+        self._progress = (0, 0.0)  # (received, when) for the end wait
+        self._answered_ns: dict[str, int] = {}  # lockstep: newest stamp seen on the answer streams
+        self.incomplete = ""  # what the end wait gave up on
         self.received = 0
         self.cutoff_src_ns: int | None = None  # set on a stop request: later messages are not recorded
         self.after_cutoff = 0
@@ -222,27 +252,24 @@ class RecorderNode(Node):
             conn = self.bag.add_topic(topic, self._types[topic], offered_qos=offered)
         return conn
 
-    def _check_seq(self, topic: str, info: dict) -> bool:
-        """Count the paired writer's sequence gaps (losses); False for a message of another writer on one of the
-        experiment's streams (not recorded, counted in custom_data['wmm.foreign'])."""
+    def _track(self, topic: str, info: dict) -> bool:
+        """Count each writer's sequence gaps (losses, protocol.SeqTracks); False for a message of another writer
+        than the experiment's on one of its own streams (not recorded, counted in custom_data['wmm.foreign'])."""
         seq = info.get("publication_sequence_number")
         if seq is None or topic not in _SEQ_CHECKED:
             return True
-        partner = self._partners.get(topic)
-        if partner is None:
-            partner = self._partners[topic] = Partner(max_gap=PARTNER_WINDOW, timeout_s=PARTNER_TIMEOUT_S)
-        now = time.monotonic()
-        if not partner.check(seq, now):
-            self.foreign[topic] = self.foreign.get(topic, 0) + 1
-            if self.foreign[topic] & (self.foreign[topic] - 1) == 0:
-                self.get_logger().warning(f"{topic}: a message of another publisher "
-                                          f"({self.foreign[topic]} so far)")
+        tracks = self._tracks.get(topic)
+        if tracks is None:
+            tracks = self._tracks[topic] = SeqTracks(max_gap=PARTNER_WINDOW, timeout_s=PARTNER_TIMEOUT_S)
+        partner, gap = tracks.add(seq, time.monotonic())
+        if gap:
+            self.lost[topic] = self.lost.get(topic, 0) + gap
+            self.get_logger().error(f"{topic}: {gap} message(s) lost before #{seq}")
+        if not partner:
+            n = self.foreign[topic] = self.foreign.get(topic, 0) + 1
+            if n & (n - 1) == 0:
+                self.get_logger().warning(f"{topic}: a message of another publisher ({n} so far)")
             return topic not in _PARTNERED
-        last = partner.last
-        if last is not None and last + 1 < seq <= last + PARTNER_WINDOW:
-            self.lost[topic] = self.lost.get(topic, 0) + seq - last - 1
-            self.get_logger().error(f"{topic}: {seq - last - 1} message(s) lost before #{seq}")
-        partner.accept(seq, now)
         return True
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
@@ -252,7 +279,7 @@ class RecorderNode(Node):
             self.after_cutoff += 1  # published after the stop request: not recorded
             return
         self.received += 1
-        if not self._check_seq(topic, info):
+        if not self._track(topic, info):
             return
         if topic == CLOCK:
             t = valid_clock_ns(data)
@@ -269,8 +296,56 @@ class RecorderNode(Node):
                 if stamp is None:
                     self._refuse(topic, "bad_stamp")
                     return
+            if stamp is not None and topic in _ANSWERS and stamp > self._answered_ns.get(topic, -1):
+                self._answered_ns[topic] = stamp
+            if topic == DIAGNOSTICS and END_OF_RUN_STATUS.encode() in data:
+                self._on_end_of_run(data)
+            if self.stamper.pending >= PENDING_MAX:
+                self._drop(topic)
+                return
             resolved = self.stamper.stamp(src, (self._connection(topic), data, stamp))
         self._write(resolved)
+
+    def _on_end_of_run(self, data: bytes) -> None:
+        """The sim's end-of-run announcement (protocol.EndOfRun): what the bag must hold to be complete."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        try:
+            msg = deserialize_message(data, DiagnosticArray)
+        except Exception:  # noqa: BLE001 - malformed: recorded as it is, not used
+            return
+        for status in msg.status:
+            if status.name == END_OF_RUN_STATUS:
+                end = EndOfRun.from_values({kv.key: kv.value for kv in status.values})
+                if end is not None and self.end is None:
+                    self.end, self._end_s = end, time.monotonic()
+                    self._progress = (self.received, self._end_s)
+                    self.get_logger().info(f"the sim announced the end of the run ({end.reason}): "
+                                           + ", ".join(f"{t} {n}" for t, n in sorted(end.published.items())))
+
+    def missing(self) -> dict[str, int]:
+        """After an announcement: per recorded stream, the messages the bag does not hold yet ({} = complete)."""
+        end = self.end
+        if end is None:
+            return {}
+        out = {}
+        for topic, n in end.published.items():
+            if topic not in self._record:
+                continue
+            tracks = self._tracks.get(topic)
+            have = (tracks.partner_last if tracks is not None else None) or 0
+            if have < n:
+                out[topic] = n - have
+        if end.mode == "lockstep" and end.last_stamp_ns is not None:
+            for topic in _ANSWERS:
+                if topic in self._record and self._answered_ns.get(topic, -1) < end.last_stamp_ns:
+                    out[topic] = 1  # the answer to the last state (at least one message)
+        return out
+
+    def _drop(self, topic: str) -> None:
+        n = self.dropped[topic] = self.dropped.get(topic, 0) + 1
+        if n & (n - 1) == 0:
+            self.get_logger().warning(f"not recorded: {topic}: no sim time known for it ({n} so far)")
 
     def _refuse(self, topic: str, reason: str) -> None:
         """A message that cannot be placed on the timeline: not recorded, counted (custom_data['wmm.refused'])."""
@@ -280,9 +355,18 @@ class RecorderNode(Node):
             self.get_logger().warning(f"not recorded: {key} ({n} so far)")
 
     def _write(self, resolved) -> None:
+        """Store resolved messages: bag time = the header stamp when it agrees with the sim time at publication
+        (or that time is unknown), else that time; a message with neither is dropped (counted)."""
         tol = self._tol_ns
         for t_pub, (conn, payload, stamp) in resolved:
-            self.bag.write(conn, stamp if stamp is not None and abs(stamp - t_pub) <= tol else t_pub, payload)
+            if t_pub is None:
+                if stamp is None:
+                    self._drop(conn.topic)
+                    continue
+                t = stamp
+            else:
+                t = stamp if stamp is not None and abs(stamp - t_pub) <= tol else t_pub
+            self.bag.write(conn, t, payload)
 
     # -- housekeeping (10 Hz wall timer) --------------------------------------------------------------
     def _tick(self) -> None:
@@ -301,9 +385,12 @@ class RecorderNode(Node):
         else:
             pubs = self._subs[CLOCK].get_publisher_count()
             self._clock_seen_publisher |= pubs > 0
-            if (self.p["stop_on_sim_exit"] and self._clock_seen_publisher and pubs == 0
-                    and self.stamper.last_clock is not None):
-                self.finished, self.finish_reason = True, "the sim exited"
+            if self.p["stop_on_sim_exit"]:
+                if self.end is not None:
+                    self._check_end(now)
+                elif self._clock_seen_publisher and pubs == 0 and self.stamper.last_clock is not None:
+                    self.finished, self.finish_reason = True, "the sim exited without announcing the end of the run"
+        self.bag.tick(now)
         # Messages waiting for a /clock that does not come (sim paused or gone): resolve after 0.5 s.
         if self.stamper.pending:
             self._write(self.stamper.flush(before_src_ns=time.time_ns() - 500_000_000))
@@ -320,6 +407,25 @@ class RecorderNode(Node):
                         self.get_logger().info(f"recording {topic} ({types[0]})")
                     except BagError as err:
                         self.get_logger().warn(str(err))
+
+    def _check_end(self, now: float) -> None:
+        """After the sim's announcement: finished once the bag holds the whole run, or once the missing messages
+        stopped coming (``end_timeout_s`` without any message, at most END_MAX_S): then they are lost."""
+        missing = self.missing()
+        if not missing:
+            self.finished, self.finish_reason = True, f"the run ended ({self.end.reason}), every message recorded"
+            self.cutoff_src_ns = time.time_ns()  # the drain takes what is still queued, nothing newer
+            return
+        if self.received != self._progress[0]:
+            self._progress = (self.received, now)
+        if now - self._progress[1] < self.p["end_timeout_s"] and now - self._end_s < END_MAX_S:
+            return
+        for topic, n in missing.items():
+            self.lost[topic] = self.lost.get(topic, 0) + n
+        self.incomplete = ", ".join(f"{t} {n}" for t, n in sorted(missing.items()))
+        self.get_logger().error(f"the run ended but these messages never came (lost): {self.incomplete}")
+        self.finished, self.finish_reason = True, f"the run ended ({self.end.reason}), messages missing"
+        self.cutoff_src_ns = time.time_ns()
 
     def _fetch_params(self) -> None:
         for name, client in self._param_clients.items():
@@ -349,23 +455,30 @@ class RecorderNode(Node):
 
     # -- end ------------------------------------------------------------------------------------------
     def finish(self) -> None:
-        """Resolve what is pending, store the run's summary in custom_data, write the index and metadata.yaml."""
+        """Resolve what is pending, then write the index and metadata.yaml (the summary: :meth:`_store_summary`)."""
         if not self.bag.is_open:
             return
         self._write(self.stamper.flush())
-        first, last = self.stamper.first_clock, self.stamper.last_clock
-        if first and last:
-            self.bag.set_custom_data("wmm.wall_s", repr((last[0] - first[0]) * 1e-9))
-            self.bag.set_custom_data("wmm.sim_time_s", repr([first[1] * 1e-9, last[1] * 1e-9]))
-        self.bag.set_custom_data("wmm.lost", json.dumps(self.lost))
-        self.bag.set_custom_data("wmm.refused", json.dumps(self.refused))
-        self.bag.set_custom_data("wmm.foreign", json.dumps(self.foreign))
         missing = sorted(set(self._param_clients) - set(self._params))
         if missing:
             self.get_logger().warn(f"parameters of {', '.join(missing)} not fetched (node not running?)")
         self.bag.close()
         counts = ", ".join(f"{t} {n}" for t, n in sorted(self.bag.counts.items()))
         self.get_logger().info(f"wrote {self.bag.path} ({self.finish_reason or 'stopped'}): {counts}")
+
+    def _store_summary(self) -> None:
+        """The run's summary in custom_data, just before the bag closes (also when writing failed)."""
+        first, last = self.stamper.first_clock, self.stamper.last_clock
+        if first and last:
+            self.bag.set_custom_data("wmm.wall_s", repr((last[0] - first[0]) * 1e-9))
+            self.bag.set_custom_data("wmm.sim_time_s", repr([first[1] * 1e-9, last[1] * 1e-9]))
+        for key, value in (("wmm.lost", self.lost), ("wmm.refused", self.refused), ("wmm.foreign", self.foreign),
+                           ("wmm.dropped", self.dropped), ("wmm.unwritten", self.bag.unwritten)):
+            self.bag.set_custom_data(key, json.dumps(value, sort_keys=True))
+        end = self.end
+        self.bag.set_custom_data("wmm.end_of_run", json.dumps(
+            None if end is None else {"mode": end.mode, "reason": end.reason, "last_stamp_ns": end.last_stamp_ns,
+                                      "published": end.published, "missing": self.incomplete}, sort_keys=True))
 
 
 def _drain(executor, node: RecorderNode, stops: list[int]) -> None:
@@ -419,7 +532,11 @@ def main(args: list[str] | None = None) -> int:
             node.finish_reason = "signal"
         _drain(executor, node, stops)
     except BagError as err:
-        node.get_logger().error(str(err))
+        unwritten = ", ".join(f"{t} {n}" for t, n in sorted(node.bag.unwritten.items()))
+        span = node.bag.span_s
+        holds = f"t = {span[0]:.3f}–{span[1]:.3f} s" if span else "no message"
+        node.get_logger().error(f"{err}: it holds {holds}; not written: {unwritten or 'nothing'}, and nothing "
+                                "after (recording stopped)")
         code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -54,7 +54,7 @@ from wmm_control.nodes.messages import CommandDecoder, JointCommandDecoder, Stat
 from wmm_control.nodes.ros_params import LiveParams
 from wmm_control.nodes.spin import HotCallbackGroup, drain, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
-from wmm_control.protocol import Partner, PendingState, Reason, log_due
+from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, Partner, PendingState, Reason, log_due
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.plants import make_plant
 
@@ -72,6 +72,7 @@ COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is gi
 COMMAND_WINDOW = 64  # the partner's next sequence numbers a stamped command may carry (protocol.Partner)
 STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN on /diagnostics
 END_ACK_TIMEOUT_S = 5.0  # [s, wall] at the end, how long to wait for readers to acknowledge each stream
+END_ACK_STOPPED_S = 2.0  # [s, wall] the same wait when a signal stopped the run (the stack is being stopped)
 REFUSE_LINGER_S = 2.0  # [s, wall] a sim refusing to start stays (idle, ERROR) this long before it exits
 
 
@@ -109,6 +110,9 @@ class SimNode(Node):
         self._zero = np.zeros(desc.p)
         self._pending = PendingState()  # lockstep (and the realtime start): the state waiting for its answer
         self._js_seq = 0  # joint_states messages published = the sequence number of the last one
+        self._clock_seq = 0  # /clock messages published (the same for /clock)
+        self._last_state_ns: int | None = None  # stamp of the last state published
+        self._end_announced = False
         self._state_bytes: tuple[bytes, bytes] | None = None  # the last state published (for re-offers)
         self._jcmd_partner = Partner(max_gap=COMMAND_WINDOW, timeout_s=COMMAND_PARTNER_TIMEOUT_S)
         self._array_partner = Partner(max_gap=1, timeout_s=COMMAND_PARTNER_TIMEOUT_S)
@@ -277,6 +281,7 @@ class SimNode(Node):
         plant = self.plant
         t_ns = self.k * self.dt_ns
         self._clock_pub.publish(self._encoder.clock(t_ns))
+        self._clock_seq += 1
         rates = getattr(plant, "wheel_rates", None)
         if rates is None:
             rates = plant.robot.dynamics.wheel_rates(plant.q, plant.v)
@@ -287,6 +292,7 @@ class SimNode(Node):
         """Publish the state of t_ns and wait for its answer (lockstep; realtime: the state of t = 0)."""
         self._state_bytes = (js, odom)
         self._js_seq += 1  # each writer numbers its samples 1, 2, 3, …: this is the sequence number of js
+        self._last_state_ns = t_ns
         if self.mode == "lockstep" or not self.started:
             self._pending.offer(t_ns, self._js_seq, time.monotonic())
         self._js_pub.publish(js)
@@ -330,6 +336,7 @@ class SimNode(Node):
             self._publish_state()
         else:
             self._clock_pub.publish(self._encoder.clock(self.k * self.dt_ns))
+            self._clock_seq += 1
 
     def _finish(self) -> None:
         self._pending.clear()
@@ -339,18 +346,35 @@ class SimNode(Node):
         self.get_logger().info(f"finished: {self.k} steps ({self.k * self.plant.dt:.3f} s sim) in {wall:.2f} s "
                                f"wall, {self.k / max(wall, 1e-9):.0f} steps/s")
         self._publish_extra_metrics()
+        self._announce_end("finished" if self.exit_code == 0 else "plant_error")
         self._await_readers()
         if not self.finished.done():
             self.finished.set_result(self.exit_code == 0)
         self._publish_last_diagnostics()
 
-    def _await_readers(self) -> None:
+    def _announce_end(self, reason: str) -> None:
+        """The end-of-run announcement on /diagnostics (protocol.EndOfRun: what a complete record holds), once."""
+        from diagnostic_msgs.msg import KeyValue
+
+        if self._end_announced:
+            return
+        self._end_announced = True
+        end = EndOfRun(self.mode, reason, self._last_state_ns,
+                       {qos.CLOCK: self._clock_seq, qos.JOINT_STATES: self._js_seq, qos.ODOM: self._js_seq})
+        msg = DiagnosticArray()
+        set_stamp(msg.header.stamp, self.k * self.dt_ns)
+        msg.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name=END_OF_RUN_STATUS, message=reason,
+                                       hardware_id=NODE_NAME,
+                                       values=[KeyValue(key=k, value=v) for k, v in end.values()])]
+        self._diag_pub.publish(msg)
+
+    def _await_readers(self, timeout_s: float = END_ACK_TIMEOUT_S) -> None:
         """At the end: wait (bounded) until every reliable reader acknowledged the last states and clocks, so that a
         recorder gets the run's tail before the sim's writers go away."""
         from rclpy.duration import Duration
 
-        deadline = time.monotonic() + END_ACK_TIMEOUT_S  # one deadline for all (a dead reader never acknowledges)
-        for pub in (self._clock_pub, self._js_pub, self._odom_pub):
+        deadline = time.monotonic() + timeout_s  # one deadline for all (a dead reader never acknowledges)
+        for pub in (self._diag_pub, self._clock_pub, self._js_pub, self._odom_pub):
             try:
                 left = max(deadline - time.monotonic(), 0.0)
                 if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
@@ -516,11 +540,19 @@ class SimNode(Node):
                 self.get_logger().error(f"realtime stepping stopped: {err}")
 
     def destroy_node(self) -> None:
-        """Stop the realtime stepping thread (if any), then destroy the node."""
+        """Stop the realtime stepping thread (if any), announce the end of a run stopped early (a signal), then
+        destroy the node."""
         self._stop.set()
         thread = self._step_thread
         if thread is not None and thread is not threading.current_thread():
             thread.join(timeout=2.0)
+        if self.started and not self._end_announced and self.context.ok():
+            try:
+                with self._lock:
+                    self._announce_end("stopped")
+                    self._await_readers(END_ACK_STOPPED_S)
+            except Exception as err:  # noqa: BLE001 - the context going away at shutdown
+                self.get_logger().debug(f"end of run not announced: {err}")
         super().destroy_node()
 
     # -- services -------------------------------------------------------------------------------------------

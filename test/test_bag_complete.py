@@ -1,0 +1,232 @@
+"""The recorder's bookkeeping, in process (no peers: messages handed to ``on_message`` as DDS would): losses per
+writer, a late joiner's timeline, bad stamps, and the end-of-run announcement that makes a bag complete by
+construction (protocol.EndOfRun). Every bag is also read with an independent reader (mcap + mcap-ros2-support).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from wmm_control.bag.reader import read_metadata
+from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, SeqTracks
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+T = TS.types
+DT_NS = 1_000_000
+
+
+def _time(t_ns):
+    return T["builtin_interfaces/msg/Time"](t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+
+
+def clock(t_ns):
+    return bytes(TS.serialize_cdr(T["rosgraph_msgs/msg/Clock"](_time(t_ns)), "rosgraph_msgs/msg/Clock"))
+
+
+def js(t_ns, sec=None, frame=""):
+    stamp = _time(t_ns) if sec is None else T["builtin_interfaces/msg/Time"](sec, 0)
+    return bytes(TS.serialize_cdr(T["sensor_msgs/msg/JointState"](T["std_msgs/msg/Header"](stamp, frame), ["a"],
+                                                                   np.zeros(1), np.zeros(1), np.zeros(1)),
+                                  "sensor_msgs/msg/JointState"))
+
+
+def log(text):
+    return bytes(TS.serialize_cdr(T["rcl_interfaces/msg/Log"](_time(0), 20, "x", text, "f", "fn", 1),
+                                  "rcl_interfaces/msg/Log"))
+
+
+def end_of_run(end: EndOfRun, t_ns: int):
+    status = T["diagnostic_msgs/msg/DiagnosticStatus"](
+        0, END_OF_RUN_STATUS, end.reason, "wmm_sim", [T["diagnostic_msgs/msg/KeyValue"](k, v) for k, v in end.values()])
+    return bytes(TS.serialize_cdr(T["diagnostic_msgs/msg/DiagnosticArray"](T["std_msgs/msg/Header"](_time(t_ns), ""),
+                                                                          [status]),
+                                  "diagnostic_msgs/msg/DiagnosticArray"))
+
+
+def info(src, seq=None):
+    return {"source_timestamp": src, "publication_sequence_number": seq}
+
+
+@pytest.fixture
+def recorder(tmp_path):
+    """make(**params) → a RecorderNode in a private context (destroyed at the end) writing tmp_path/bag."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from wmm_sim.nodes.recorder_node import RecorderNode
+
+    made = []
+
+    def make(**params):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        overrides = [Parameter("output", value=str(tmp_path / "bag")), Parameter("param_nodes", value=["nobody"])]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        node = RecorderNode(context=ctx, parameter_overrides=overrides)
+        node._subscribe("/clock", "rosgraph_msgs/msg/Clock")
+        made.append((node, ctx))
+        return node
+
+    yield make
+    for node, ctx in made:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def independent_read(bag):
+    """{topic: [(log time, decoded message)]} with the mcap library (its own MCAP and CDR decoders)."""
+    out = {}
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        for _schema, channel, message, decoded in make_reader(f, decoder_factories=[DecoderFactory()]) \
+                .iter_decoded_messages():
+            out.setdefault(channel.topic, []).append((message.log_time, decoded))
+    return out
+
+
+def rosbags_read(bag):
+    out = {}
+    with AnyReader([bag]) as r:
+        for c, t, raw in r.messages():
+            out.setdefault(c.topic, []).append((t, r.deserialize(raw, c.msgtype)))
+    return out
+
+
+def test_seq_tracks_count_gaps_per_writer_only():
+    """Two writers interleaved never make a gap; a real gap in either is counted once, exactly; a new writer
+    (numbers far below) is a new track; the partner is the first writer until it falls silent."""
+    t = SeqTracks(max_gap=100, timeout_s=1.0)
+    got = [t.add(s, 0.0) for s in (500, 501, 1, 502, 2, 3, 505, 4, 7, 506)]
+    assert [g for _, g in got] == [0, 0, 0, 0, 0, 0, 2, 0, 2, 0] and t.lost == 4
+    assert [p for p, _ in got] == [True, True, False, True, False, False, True, False, False, True]
+    assert t.partner_last == 506
+    assert t.add(8, 5.0) == (True, 0)  # the partner silent > 1 s: the other writer is the partner now
+    assert t.pairings == 2
+
+
+def test_second_publisher_is_not_a_loss_and_real_gaps_are(recorder, tmp_path):
+    """A second writer on the command topic (its own numbering 1, 2, 3 …) and on /joint_states: wmm.lost has the
+    partner's one real gap only; the foreign /joint_states are not recorded (counted), the foreign commands are."""
+    node = recorder()
+    rogue = 0
+    for k in range(20):
+        src = 1_000_000 * (k + 1)
+        seq = k + 1 if k < 10 else k + 3  # two of the sim's /joint_states samples never arrive
+        node.on_message("/clock", clock(k * DT_NS), info(src, k + 1))
+        node.on_message("/joint_states", js(k * DT_NS), info(src + 10, seq))
+        node.on_message("/wmm_controller/joint_commands", js(k * DT_NS, frame=f"{seq:020d}"), info(src + 20, k + 1))
+        if k % 2:
+            rogue += 1
+            node.on_message("/wmm_controller/joint_commands", js(k * DT_NS, frame="1"), info(src + 30, rogue))
+            node.on_message("/joint_states", js(k * DT_NS), info(src + 40, rogue))
+    assert node.lost == {"/joint_states": 2}
+    node.finish()
+    custom = read_metadata(tmp_path / "bag")["custom_data"]
+    assert json.loads(custom["wmm.lost"]) == {"/joint_states": 2}
+    assert json.loads(custom["wmm.foreign"]) == {"/joint_states": 10, "/wmm_controller/joint_commands": 10}
+    msgs = independent_read(tmp_path / "bag")
+    assert len(msgs["/joint_states"]) == 20 and len(msgs["/wmm_controller/joint_commands"]) == 30
+
+
+def test_late_joiner_is_on_sim_time_never_at_zero(recorder, tmp_path):
+    """A recorder joining at sim time 186 s: a stamped message published before its first /clock takes its stamp,
+    a log (no header) is dropped and counted; no message at bag time 0, and the bag spans the data (not 186 s)."""
+    node = recorder()
+    t0 = 186 * 1_000_000_000
+    node.on_message("/joint_states", js(t0 - 5 * DT_NS), info(10, 7001))
+    node.on_message("/rosout", log("before the first clock"), info(20, 3))
+    for k in range(10):
+        src = 1_000 + 1_000 * k
+        node.on_message("/clock", clock(t0 + k * DT_NS), info(src, 9000 + k))
+        node.on_message("/joint_states", js(t0 + k * DT_NS), info(src + 10, 7002 + k))
+        node.on_message("/rosout", log(f"step {k}"), info(src + 20, 4 + k))
+    node.finish()
+    meta = read_metadata(tmp_path / "bag")
+    assert json.loads(meta["custom_data"]["wmm.dropped"]) == {"/rosout": 1}
+    msgs = rosbags_read(tmp_path / "bag")
+    assert [t for t, _ in msgs["/joint_states"]] == [t0 + k * DT_NS for k in range(-5, -4)] + \
+        [t0 + k * DT_NS for k in range(10)]
+    assert [t for t, _ in msgs["/rosout"]] == [t0 + k * DT_NS for k in range(10)]
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == t0 - 5 * DT_NS
+    assert meta["duration"]["nanoseconds"] <= 15 * DT_NS
+
+
+def test_bad_stamps_are_refused_counted_and_recording_goes_on(recorder, tmp_path):
+    """A JointState stamped sec = -1 and a /clock of 3 bytes: refused and counted, the messages around them kept."""
+    node = recorder()
+    for k in range(5):
+        src = 1_000 * (k + 1)
+        node.on_message("/clock", clock(k * DT_NS) if k != 2 else b"\x00\x01\x00", info(src, k + 1))
+        node.on_message("/joint_states", js(k * DT_NS, sec=-1 if k == 3 else None), info(src + 10, k + 1))
+    node.finish()
+    custom = read_metadata(tmp_path / "bag")["custom_data"]
+    assert json.loads(custom["wmm.refused"]) == {"/clock: clock_malformed": 1, "/joint_states: bad_stamp": 1}
+    msgs = independent_read(tmp_path / "bag")
+    assert len(msgs["/clock"]) == 4 and len(msgs["/joint_states"]) == 4
+
+
+def _run_to_end(node, steps, deliver_tail=True):
+    """A lockstep run of ``steps`` states; the end-of-run announcement comes before the last 3 states (as DDS
+    may deliver it on its own reader ahead of the state streams) unless ``deliver_tail`` is False."""
+    def step(k):
+        src = 1_000 * (k + 1)
+        node.on_message("/clock", clock(k * DT_NS), info(src, k + 1))
+        node.on_message("/joint_states", js(k * DT_NS), info(src + 10, k + 1))
+        node.on_message("/odom", bytes(TS.serialize_cdr(T["nav_msgs/msg/Odometry"](
+            T["std_msgs/msg/Header"](_time(k * DT_NS), "odom"), "base_link",
+            T["geometry_msgs/msg/PoseWithCovariance"](T["geometry_msgs/msg/Pose"](
+                T["geometry_msgs/msg/Point"](0.0, 0.0, 0.0), T["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.0, 1.0)),
+                np.zeros(36)),
+            T["geometry_msgs/msg/TwistWithCovariance"](T["geometry_msgs/msg/Twist"](
+                T["geometry_msgs/msg/Vector3"](0.0, 0.0, 0.0), T["geometry_msgs/msg/Vector3"](0.0, 0.0, 0.0)),
+                np.zeros(36))), "nav_msgs/msg/Odometry")), info(src + 20, k + 1))
+        node.on_message("/wmm_controller/joint_commands", js(k * DT_NS, frame=f"{k + 1:020d}"), info(src + 30, k + 1))
+        node.on_message("/wmm_controller/internals", js(k * DT_NS), info(src + 40, k + 1))
+
+    for k in range(steps - 3):
+        step(k)
+    end = EndOfRun("lockstep", "finished", (steps - 1) * DT_NS,
+                   {"/clock": steps, "/joint_states": steps, "/odom": steps})
+    node.on_message("/diagnostics", end_of_run(end, steps * DT_NS), info(10_000_000))
+    assert node.end == end
+    assert node.missing() == {"/clock": 3, "/joint_states": 3, "/odom": 3, "/wmm_controller/joint_commands": 1,
+                              "/wmm_controller/internals": 1}
+    if deliver_tail:
+        for k in range(steps - 3, steps):
+            step(k)
+
+
+def test_end_of_run_announcement_makes_the_bag_complete(recorder, tmp_path):
+    """The recorder finishes only once it holds what the sim announced (each stream's count, the answer to the
+    last state): not before the tail arrives, and then at once, every message in the bag."""
+    node = recorder()
+    _run_to_end(node, 50)
+    assert node.missing() == {}
+    node._check_end(0.0)
+    assert node.finished and "every message recorded" in node.finish_reason
+    node.finish()
+    custom = read_metadata(tmp_path / "bag")["custom_data"]
+    assert json.loads(custom["wmm.lost"]) == {}
+    assert json.loads(custom["wmm.end_of_run"])["published"] == {"/clock": 50, "/joint_states": 50, "/odom": 50}
+    msgs = independent_read(tmp_path / "bag")
+    for topic in ("/clock", "/joint_states", "/odom", "/wmm_controller/joint_commands", "/wmm_controller/internals"):
+        assert [t for t, _ in msgs[topic]] == [k * DT_NS for k in range(50)], topic
+
+
+def test_end_of_run_shortfall_is_counted_lost(recorder, tmp_path):
+    """When the announced tail never comes (end_timeout_s without progress), the shortfall is what wmm.lost says."""
+    node = recorder(end_timeout_s=0.0)
+    _run_to_end(node, 50, deliver_tail=False)
+    node._check_end(1e9)
+    assert node.finished and "missing" in node.finish_reason
+    node.finish()
+    custom = read_metadata(tmp_path / "bag")["custom_data"]
+    assert json.loads(custom["wmm.lost"]) == {"/clock": 3, "/joint_states": 3, "/odom": 3,
+                                              "/wmm_controller/joint_commands": 1, "/wmm_controller/internals": 1}
+    assert len(independent_read(tmp_path / "bag")["/joint_states"]) == 47

@@ -1,6 +1,7 @@
 # Development tasks. Every target that runs code builds .venv first when it is missing or stale.
 #   make venv     .venv with the pinned requirements, this package (editable) and its ament layout
 #   make test     the test suite                      (PYTEST_ARGS='-k packaging' to narrow it)
+#   make test-quick  the suite without the slow campaigns (a few minutes, for iterations)
 #   make demo     the whole ROS 2 stack, recorded and analysed   (DEMO_ARGS='--duration 20')
 #   make bench    performance figures into bench.json
 #   make clean    remove .venv and build artifacts
@@ -21,7 +22,7 @@ ifndef ROS_DOMAIN_ID
 export ROS_DOMAIN_ID := $(shell echo $$(( $$$$ % 100 + 1 )))
 endif
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test test-quick demo bench clean
 
 venv: $(VENV)/.stamp
 
@@ -39,6 +40,8 @@ $(VENV)/.stamp: requirements.txt setup.py package.xml resource/wmm_control $(wil
 
 test: venv
 	$(PYTHON) -m pytest -q test $(PYTEST_ARGS)
+test-quick: venv
+	$(PYTHON) -m pytest -q test -m 'not slow' $(PYTEST_ARGS)
 
 demo: venv
 	@echo "ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$$ROS_AUTOMATIC_DISCOVERY_RANGE"

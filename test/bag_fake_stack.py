@@ -9,6 +9,9 @@ is published by the same process right away. ``python test/bag_fake_stack.py con
 Values are deterministic functions of k (see :func:`values`). The sim waits until the named node has
 subscribed to /clock (``wait_for_subscribers``), publishes one /reference window (TRANSIENT_LOCAL), and exits
 after N steps (N = 0: never) once its messages are acknowledged.
+
+:class:`BagScript` writes the same messages straight into a bag (the repo's BagWriter, rclpy's serializer),
+message by message as a test scripts them: realtime-like, locked-out or damaged bags without running a stack.
 """
 
 import argparse
@@ -19,6 +22,7 @@ import rclpy
 from builtin_interfaces.msg import Duration, Time
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -44,6 +48,14 @@ def values(k: int, dt: float) -> dict:
             "mu": [0.95 * math.exp(-0.2 * t) + 0.05] * 4, "tau": [math.sin(t + j) for j in range(4)]}
 
 
+def internals_positions(k: int, dt: float) -> list[float]:
+    """The /wmm_controller/internals values (INTERNAL_NAMES order) of the tick on the state of step k."""
+    v = values(k, dt)
+    y_d = [0.0] * 4
+    return [a + b for a, b in zip(y_d, v["e"])] + y_d + v["e"] + v["mu"] + [0.0] * 8 + v["tau"] + v["tau"] + \
+        [1.0 + v["t"], 2.0, 0.1 * v["t"], 0.0, 1.0, 0.0]
+
+
 class Controller:
     """Publishes the command and internals of step k (the controller's part of one lockstep tick)."""
 
@@ -59,12 +71,67 @@ class Controller:
         cmd = JointState(name=ACTUATORS, effort=v["tau"])
         cmd.header.stamp = header_stamp
         self.p_cmd.publish(cmd)
-        y_d = [0.0] * 4
-        pos = [a + b for a, b in zip(y_d, v["e"])] + y_d + v["e"] + v["mu"] + [0.0] * 8 + v["tau"] + v["tau"] + \
-            [1.0 + v["t"], 2.0, 0.1 * v["t"], 0.0, 1.0, 0.0]
-        msg = JointState(name=INTERNAL_NAMES, position=pos)
+        msg = JointState(name=INTERNAL_NAMES, position=internals_positions(k, self.dt))
         msg.header.stamp = header_stamp
         self.p_int.publish(msg)
+
+
+def state_messages(k: int, dt: float, effort: list[float]) -> tuple[JointState, Odometry]:
+    """/joint_states and /odom of step k (the values :func:`run_sim` publishes), with the given effort."""
+    t_ns = k * int(round(dt * 1e9))
+    js = JointState(name=JOINTS, position=[k * dt] * 4, velocity=[0.1] * 4, effort=list(effort))
+    js.header.stamp = stamp(t_ns)
+    od = Odometry()
+    od.header.stamp, od.header.frame_id, od.child_frame_id = stamp(t_ns), "odom", "base_link"
+    od.pose.pose.position.x, od.pose.pose.orientation.w = 2.0 + k * dt, 1.0
+    return js, od
+
+
+class BagScript:
+    """A bag at ``path`` written message by message (BagWriter, rclpy's serializer), stamped with the sim time of
+    step k (k · dt): what the recorder stores, for the tests to script realtime, locked-out or damaged runs."""
+
+    TOPICS = ("/clock", "/joint_states", "/odom", "/wmm_controller/joint_commands", "/wmm_controller/internals")
+
+    def __init__(self, path, dt: float):
+        from wmm_control.bag.topics import STACK_TOPICS
+        from wmm_control.bag.writer import BagWriter
+
+        self.dt, self.dt_ns = dt, int(round(dt * 1e9))
+        self.writer = BagWriter(path)
+        self.conn = {t: self.writer.add_topic(t, STACK_TOPICS[t].msgtype, offered_qos=[STACK_TOPICS[t].qos])
+                     for t in self.TOPICS}
+
+    def _write(self, topic: str, k: int, msg) -> None:
+        self.writer.write(self.conn[topic], k * self.dt_ns, serialize_message(msg))
+
+    def clock(self, k: int) -> None:
+        """/clock t_k."""
+        self._write("/clock", k, Clock(clock=stamp(k * self.dt_ns)))
+
+    def state(self, k: int, effort: list[float]) -> None:
+        """/joint_states (with ``effort``: the torque applied over the step that ended at t_k) and /odom of t_k."""
+        js, od = state_messages(k, self.dt, effort)
+        self._write("/joint_states", k, js)
+        self._write("/odom", k, od)
+
+    def command(self, k: int, effort: list[float], names: list[str] = ACTUATORS) -> None:
+        """A stamped command answering the state of t_k."""
+        cmd = JointState(name=list(names), effort=list(effort))
+        cmd.header.stamp = stamp(k * self.dt_ns)
+        self._write("/wmm_controller/joint_commands", k, cmd)
+
+    def internals(self, k: int, positions: list[float] | None = None, names: list[str] = INTERNAL_NAMES) -> None:
+        """One law tick on the state of t_k (default values: :func:`internals_positions`)."""
+        msg = JointState(name=list(names), position=internals_positions(k, self.dt) if positions is None else positions)
+        msg.header.stamp = stamp(k * self.dt_ns)
+        self._write("/wmm_controller/internals", k, msg)
+
+    def close(self, custom: dict[str, str]) -> None:
+        """custom_data (e.g. ``wmm.params``), then metadata.yaml."""
+        for key, value in custom.items():
+            self.writer.set_custom_data(key, value)
+        self.writer.close()
 
 
 def run_sim(a) -> None:
@@ -93,13 +160,8 @@ def run_sim(a) -> None:
     while a.steps == 0 or k < a.steps:
         t_ns = k * dt_ns
         p_clock.publish(Clock(clock=stamp(t_ns)))
-        js = JointState(name=JOINTS, position=[k * a.dt] * 4, velocity=[0.1] * 4,
-                        effort=[0.0] * 4 if k == 0 else values(k - 1, a.dt)["tau"])
-        js.header.stamp = stamp(t_ns)
+        js, od = state_messages(k, a.dt, [0.0] * 4 if k == 0 else values(k - 1, a.dt)["tau"])
         p_js.publish(js)
-        od = Odometry()
-        od.header.stamp, od.header.frame_id, od.child_frame_id = stamp(t_ns), "odom", "base_link"
-        od.pose.pose.position.x, od.pose.pose.orientation.w = 2.0 + k * a.dt, 1.0
         p_odom.publish(od)
         if ctrl is not None:
             ctrl.tick(js.header.stamp)

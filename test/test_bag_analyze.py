@@ -14,6 +14,7 @@ from rosbags.typesys import Stores, get_typestore
 from wmm_control.bag.analysis import analyze, load_run
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.figures import FIGURES
+from wmm_control.bag.timeseries import LOOP_KEYS
 from wmm_control.bag.topics import STACK_TOPICS
 from wmm_control.bag.writer import BagWriter
 from wmm_control.model.description import load_description
@@ -29,8 +30,9 @@ DURATION = 0.6
 
 @pytest.fixture(scope="module")
 def headless():
-    """A short headless run of the paper scenario: (scenario, experiment, time series, metrics)."""
-    scn = load_scenario(CONFIG)
+    """A short headless run of the paper scenario: (scenario, experiment, time series, metrics); the scenario's
+    duration is the run's (the parameters a recorder would store)."""
+    scn = load_scenario(CONFIG, [f"sim.duration={DURATION}"])
     exp = build_experiment(scn, duration=DURATION)
     ts, metrics = run(exp, progress=False)
     return scn, exp, ts, metrics
@@ -109,8 +111,9 @@ def write_stack_bag(path, scn, exp, ts, metrics, *, params=True, commands="joint
 @pytest.mark.parametrize("commands", ["joint_commands", "array"])
 def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headless, commands):
     """read → every time series of `wmm run` (t, y, …, tau applied, q, v) and metrics.json equal to the run's
-    (same keys; numbers to 1e-12): the reader joins internals, states and efforts as the contract says; one
-    command per state, stamped (protocol v2) or not (an older bag): no note."""
+    (same keys plus the bag's loop counts; numbers to 1e-12): the reader joins internals, states and efforts as
+    the contract says; one command per state, stamped (protocol v2) or not (an older bag): no note, and the
+    counts say one state, one law tick and one command per step, none late, the run complete."""
     scn, exp, ts, metrics = headless
     write_stack_bag(tmp_path / "bag", scn, exp, ts, metrics, commands=commands)
     r = load_run(tmp_path / "bag")
@@ -119,7 +122,11 @@ def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headles
         assert r.ts[key].shape == ts[key].shape, key
         assert np.allclose(r.ts[key], ts[key], rtol=1e-12, atol=1e-12), key
     assert np.array_equal(r.ts["t"], ts["t"])  # t_k = k dt, exactly as the runner computes it
-    assert set(r.metrics) == set(metrics)
+    assert set(r.metrics) == set(metrics) | set(LOOP_KEYS)
+    n = metrics["steps"]
+    assert {k: r.metrics[k] for k in LOOP_KEYS} == {
+        "state_count": n, "command_count": n, "law_ticks": n, "zero_effort_ticks": 0, "late_command_fraction": 0.0,
+        "sim_time_s": DURATION, "scenario_duration_s": DURATION, "complete": True}
     for key, val in metrics.items():
         if isinstance(val, (str, bool)) or (isinstance(val, list) and val and isinstance(val[0], str)):
             assert r.metrics[key] == val, key
@@ -129,10 +136,11 @@ def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headles
 
 @pytest.mark.parametrize("commands", ["joint_commands", "array"])
 def test_commands_are_counted_per_state_answered(tmp_path, headless, commands):
-    """The reader counts the commands against the ticks: protocol v2 by the stamps answered (the repeated
+    """The reader counts the commands against the states: protocol v2 by the stamps answered (the repeated
     answer to a re-offer counts once), an older bag (one command per state, unstamped) by its
-    Float64MultiArray messages; fewer than the ticks is a note naming the topic; the time series are
-    unaffected (the applied torque comes from the states)."""
+    Float64MultiArray messages; fewer than the states is a note naming the topic, and the unanswered states
+    are the late fraction; the time series are unaffected (the applied torque comes from the states, the last
+    row's from its own tick)."""
     scn, exp, ts, metrics = headless
     n = len(ts["t"])
     answers = [2 if k % 10 == 3 and commands == "joint_commands" else 1 for k in range(n)]  # re-offers answered
@@ -141,7 +149,9 @@ def test_commands_are_counted_per_state_answered(tmp_path, headless, commands):
     assert sum(answers) > n if commands == "joint_commands" else sum(answers) == n - 5
     r = load_run(tmp_path / "bag")
     topic = {"joint_commands": "/wmm_controller/joint_commands", "array": "/wmm_controller/commands"}[commands]
-    assert r.notes == [f"{topic}: {n - 5} commands for {n} ticks"]
+    assert r.notes == [f"{topic}: {n - 5} commands for {n} states"]
+    assert r.metrics["command_count"] == sum(answers) and r.metrics["late_command_fraction"] == 5 / n
+    assert r.metrics["zero_effort_ticks"] == 0 and r.metrics["complete"]
     for key in ts:
         assert np.allclose(r.ts[key], ts[key], rtol=1e-12, atol=1e-12), key
 

@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(mod.main(args) or 0)
     except WmmError as err:
-        print(f"wmm {args.command}: error: {err}", file=sys.stderr)
+        print(f"wmm {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)  # one line, always
         return 2
     except KeyboardInterrupt:
         print(f"wmm {args.command}: interrupted", file=sys.stderr)

@@ -1,7 +1,8 @@
 """Bags: record the stack's streams (rosbag2, MCAP, sim time), read them back into the time series of
 `wmm run`, analyse them into metrics.json and the paper's figures, and replay them onto DDS.
 
-ROS-free modules (importable without rclpy): topics, writer, cdr, reader, analysis, figures, summary.
+ROS-free modules (importable without rclpy): topics, writer, cdr, reader (with alignment and timeseries),
+analysis, figures, summary.
 The recorder node (wmm_sim.nodes.recorder_node) and :mod:`wmm_control.bag.replay` use rclpy.
 """
 

@@ -2,7 +2,10 @@
 
 A bag carries its parameters (``custom_data``), so ``analyze(bag)`` needs nothing else; for a
 `wmm run` directory (metrics.json + timeseries.npz) the scenario is the one metrics.json names in config/,
-or the one given.
+or the one given. A bag's metrics.json also says what the loop did (``state_count``, ``law_ticks``,
+``zero_effort_ticks``, ``late_command_fraction``, ``complete``, …: :mod:`wmm_control.bag.reader`); a bag whose
+sim did not reach the scenario's duration is analysed all the same, and :attr:`Run.problem` says so.
+A path that is not a run it can read is a :class:`BagError`, raised before anything is written.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ class Run:
     metrics: dict
     notes: list[str] = field(default_factory=list)
     counts: dict = field(default_factory=dict)
+    problem: str | None = None  # why the run is not a complete one (analysed all the same), else None
 
     @property
     def label(self) -> str:
@@ -56,9 +60,12 @@ def tau_limit(scn: Scenario) -> float:
 def bag_metrics(run, scn: Scenario) -> dict:
     """metrics.json of a :class:`~wmm_control.bag.reader.BagRun` (the schema and arithmetic of `wmm run`)."""
     ctl, sim = scn.controller, scn.sim
-    return compute_metrics(run.ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=tau_limit(scn), scenario=run.name,
-                           controller=ctl["controller"], plant=sim["plant"], outputs=run.outputs,
-                           actuators=run.actuators, wall_s=run.wall_s or 0.0, extra=run.extra_metrics or None)
+    m = compute_metrics(run.ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=tau_limit(scn), scenario=run.name,
+                        controller=ctl["controller"], plant=sim["plant"], outputs=run.outputs,
+                        actuators=run.actuators, wall_s=run.wall_s or 0.0, extra=run.extra_metrics or None,
+                        dt=run.dt_s, duration=run.duration_s)
+    m.update(run.loop)
+    return m
 
 
 def _scenario(config: str | None, name: str | None, overrides: list[str]) -> Scenario:
@@ -72,21 +79,42 @@ def _scenario(config: str | None, name: str | None, overrides: list[str]) -> Sce
     raise BagError(f"the scenario {name!r} is not in config/: give it with --config FILE")
 
 
+def _incomplete(br) -> str:
+    """Why a bag's run is incomplete, in one line (with the sim's end-of-run announcement when the bag has it)."""
+    why = (f"incomplete run: the sim reached {br.loop['sim_time_s']:.3f} s of the scenario's "
+           f"{br.loop['scenario_duration_s']:g} s")
+    try:
+        end = json.loads(br.custom.get("wmm.end_of_run") or "null")
+    except ValueError:
+        end = None
+    reason = end.get("reason") if isinstance(end, dict) else None
+    return why + (f" (the sim announced the end of the run: {reason})" if reason else " (locked out, or stopped early)")
+
+
+def _holds_bag_files(path: Path) -> bool:
+    """A folder with bag storage files (.mcap, .db3) but no metadata.yaml: a recording cut off."""
+    try:
+        return path.is_dir() and any(f.suffix in (".mcap", ".db3") for f in path.iterdir())
+    except OSError:
+        return False
+
+
 def load_run(path: str | Path, *, config: str | None = None, overrides: list[str] = ()) -> Run:
     """A bag folder (metadata.yaml), a `wmm run` folder (timeseries.npz) or a timeseries.npz file."""
     path = Path(path)
     if (path / "metadata.yaml").is_file():
         given = load_scenario(config, list(overrides)) if config else None
         br = read_bag(path, scenario=given, overrides=list(overrides))
-        if br.scenario is None:
-            raise BagError(f"{path}: the bag carries no parameters (not recorded by wmm_recorder?): "
-                           "give the scenario with --config FILE")
         scn = br.scenario  # the recorded parameters, else the given scenario; --set on top
         notes = list(br.notes)
         if any(br.lost.values()):
             notes.append(f"the recorder reported lost messages: {br.lost}")
+        problem = None if br.complete else _incomplete(br)
         return Run(path, "bag", br.name, scn, br.ts, br.outputs, br.actuators, bag_metrics(br, scn), notes,
-                   br.counts)
+                   br.counts, problem)
+    if _holds_bag_files(path):
+        raise BagError(f"{path} has no metadata.yaml (the recorder was cut off?): repair it with "
+                       f"`wmm bag repair {path}`")
     npz = path / "timeseries.npz" if path.is_dir() else path
     if npz.suffix != ".npz" or not npz.is_file():
         raise BagError(f"{path}: neither a bag (metadata.yaml) nor a `wmm run` result (timeseries.npz)")
@@ -118,14 +146,21 @@ def analyze(path: str | Path, out: str | Path, *, compare: str | Path | None = N
     With ``compare`` (a second bag or run), also ``out``/metrics_compare.json and Fig. 10.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     run = load_run(path, config=config, overrides=overrides)
-    (out / "metrics.json").write_text(json.dumps(run.metrics, indent=2) + "\n")
-    paths: list[Path] = []
     other = load_run(compare, config=None) if compare else None
-    if other is not None:
-        (out / "metrics_compare.json").write_text(json.dumps(other.metrics, indent=2) + "\n")
-    if figures:
+    if other is not None and figures and other.outputs != run.outputs:
+        raise BagError(f"--compare: the runs have different outputs ({run.outputs} vs {other.outputs})")
+    try:  # only now: a run that cannot be read leaves no (empty) output folder behind
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(run.metrics, indent=2) + "\n")
+        if other is not None:
+            (out / "metrics_compare.json").write_text(json.dumps(other.metrics, indent=2) + "\n")
+    except OSError as err:
+        raise BagError(f"{out}: cannot write the results ({err.strerror or err})") from err
+    paths: list[Path] = []
+    if figures and len(run.ts["t"]) < 2:
+        run.notes.append("figures: the run has fewer than two samples: none drawn")
+    elif figures:
         from wmm_control.model.description import load_description
 
         scn = run.scenario
@@ -134,9 +169,9 @@ def analyze(path: str | Path, out: str | Path, *, compare: str | Path | None = N
         title = f"{run.name}, {run.metrics.get('controller')}, {run.metrics.get('plant')} plant"
         paths = make_figures(run.ts, out / "figures", outputs=run.outputs, actuators=run.actuators, a=ctl["ppf.a"],
                              b=ctl["ppf.b"], desc=desc, tau_max=tau_limit(scn), title=title)
-        if other is not None:
-            if other.outputs != run.outputs:
-                raise BagError(f"--compare: the runs have different outputs ({run.outputs} vs {other.outputs})")
+        if other is not None and len(other.ts["t"]) < 2:
+            run.notes.append("figures: the --compare run has fewer than two samples: no Fig. 10")
+        elif other is not None:
             paths.append(comparison_figure([(run.label, run.ts), (other.label, other.ts)], out / "figures",
                                            outputs=run.outputs, a=ctl["ppf.a"], b=ctl["ppf.b"], title=run.name))
     return run, paths

@@ -197,9 +197,9 @@ def make_figures(ts: dict, out: str | Path, *, outputs: list[str], actuators: li
         The saturation limit drawn in Fig. 8 [N m], or None.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     if len(ts["t"]) < 2:
         raise BagError("figures: the run has fewer than two samples")
+    out.mkdir(parents=True, exist_ok=True)
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     sfx = f" — {title}" if title else ""
     p = len(outputs)

@@ -1,14 +1,33 @@
-"""A recorded bag → the same per-step time series as `wmm run` (ROS-free: rosbags + numpy).
+"""A recorded bag → the per-step time series of `wmm run` (ROS-free: rosbags + numpy).
 
-Rows are the controller's ticks k = 0 … N−1 (N = round(duration / dt) of the sim parameters in force, the
-rows of `wmm run`), taken from /wmm_controller/internals (one JointState per tick; names "y/<out>",
-"e/<out>", …, see the ROS interface contract) and joined on their stamp t_k with /joint_states and /odom:
+Rows are the bag's **states**: the distinct /joint_states stamps S_r of the run (t < duration), from the state
+of the first law tick on. Nothing assumes one command or internals message per state, nor a constant interval:
+in realtime the sim publishes at its own rate (``publish_rate_hz``), the controller ticks at its own on the
+newest state, commands may be late or missing, and a tick that answered with zero effort has no internals.
+Which tick and which command belong to a state is :mod:`wmm_control.bag.alignment`. In lockstep every state
+has its tick and its answer, and the rows are the controller's ticks k = 0 … N−1 of `wmm run`.
 
-- ``tau`` (applied) of row k = the /joint_states effort stamped t_{k+1} (the contract: the torque applied
-  over the step that ended at the stamp); for the last row, which no later state reports, the internals'
-  ``tau/<actuator>`` clipped to the plant's limit min(limits.torque, ctrlrange);
+- ``t`` = k·dt with k = S_r / dt (the sim's dt: exactly as `wmm run` computes it); S_r itself when the states
+  are not on that grid (parameters that are not the run's). The row period (``dt_s`` of the metrics) is dt
+  times the sim's decimation (realtime ``publish_rate_hz``), or the median state interval when that does not
+  fit the states;
+- ``y, y_d, e, mu, eps, z, tau_cmd, W_norm, V_norm, alpha`` from /wmm_controller/internals (names "y/<out>",
+  "e/<out>", …, see the ROS interface contract): the state's tick, **held** from the latest earlier tick on a
+  state the law did not run on;
+- ``tau`` (applied) = the /joint_states effort stamped S_r + dt when the bag has it (the contract: the torque
+  applied over the step that ended at the stamp; exact, watchdog and saturation included); else the command
+  in force from S_r (lockstep: the answer to S_r, or its tick's ``tau/<actuator>`` where the bag lacks that
+  command; realtime: the newest command the sim received before S_r; zero when there is none), clipped to the
+  plant's limit min(limits.torque, ctrlrange);
 - ``q`` = [x, y, φ, γ, q_r] from /odom (φ from the quaternion, unwrapped) and the joint positions;
   ``v`` = [η, γ̇, q̇_r] with η = [Q; bᵀ]⁺ [u_x, u_y, φ̇] (8) and the joint rates.
+
+Commands are /wmm_controller/joint_commands (stamped with the state answered; one the sim refuses — not
+exactly the actuators' names, or a non-finite effort — is ignored), or, in bags from before protocol v2, the
+Float64MultiArray /wmm_controller/commands (stamped with their bag time: the sim time they were published at).
+What the loop did is :attr:`BagRun.loop` (metrics keys, docs/ros_interface.md "Analysing realtime bags"):
+``state_count``, ``command_count``, ``law_ticks``, ``zero_effort_ticks``, ``late_command_fraction``,
+``sim_time_s``, ``scenario_duration_s``, ``complete``.
 
 The parameters in force come from the bag's ``custom_data['wmm.params']`` (written by the recorder), or
 else from ``custom_data['wmm.scenario_file']``, or from a scenario the caller gives.
@@ -17,7 +36,6 @@ else from ``custom_data['wmm.scenario_file']``, or from a scenario the caller gi
 from __future__ import annotations
 
 import json
-import math
 import struct
 import tempfile
 from dataclasses import dataclass, field
@@ -30,16 +48,25 @@ from rosbags.rosbag2.errors import ReaderError
 
 from wmm_control.bag import cdr
 from wmm_control.bag.errors import BagError
-from wmm_control.bag.topics import COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM
+from wmm_control.bag.timeseries import Streams, build_timeseries, suffixes
+from wmm_control.bag.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM,
+                                    valid_clock_ns)
 from wmm_control.bag.writer import jazzy_typestore
 from wmm_control.errors import WmmError
 from wmm_control.params import SCHEMAS
 from wmm_control.scenario import Scenario, flatten, load_scenario, nest
 
+try:  # the zstd module rosbags decompresses MCAP chunks with
+    from compression import zstd
+except ImportError:  # Python < 3.14
+    from backports import zstd
+
 __all__ = ["BagRun", "read_bag", "read_metadata", "scenario_from_custom", "EXTRA_METRICS_STATUS"]
 
-NS = 1_000_000_000
 EXTRA_METRICS_STATUS = "wmm_sim: extra_metrics"  # DiagnosticStatus name carrying plant.extra_metrics()
+# what decoding a damaged bag raises (rosbags, the file system, zstd / lz4 chunks, the CDR decoders)
+_READ_ERRORS = (ReaderError, OSError, EOFError, ValueError, KeyError, IndexError, struct.error, zstd.ZstdError,
+                RuntimeError)
 
 
 @dataclass
@@ -47,7 +74,7 @@ class BagRun:
     """What a bag says about one run."""
 
     path: Path
-    scenario: Scenario | None
+    scenario: Scenario
     custom: dict[str, str]
     counts: dict[str, int]
     ts: dict[str, np.ndarray]
@@ -57,11 +84,19 @@ class BagRun:
     extra_metrics: dict = field(default_factory=dict)
     lost: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    dt_s: float = 0.0  # the row period [s]
+    duration_s: float = 0.0  # the span of the rows [s]: row slots × dt_s
+    loop: dict = field(default_factory=dict)  # what the loop did (the metrics keys of the module docstring)
 
     @property
     def name(self) -> str:
-        """The scenario's name (custom_data 'wmm.scenario', else the scenario's, else the bag folder's)."""
-        return self.custom.get("wmm.scenario") or (self.scenario.name if self.scenario else self.path.name)
+        """The scenario's name (custom_data 'wmm.scenario', else the scenario's)."""
+        return self.custom.get("wmm.scenario") or self.scenario.name
+
+    @property
+    def complete(self) -> bool:
+        """The sim reached the scenario's duration (always true for a run without one)."""
+        return bool(self.loop.get("complete", True))
 
 
 def read_metadata(path: str | Path) -> dict:
@@ -73,7 +108,15 @@ def read_metadata(path: str | Path) -> dict:
     except OSError as err:
         raise BagError(f"{path}: not a rosbag2 bag (cannot read {meta.name}: {err.strerror})") from err
     except (yaml.YAMLError, KeyError, TypeError) as err:
-        raise BagError(f"{meta}: malformed rosbag2 metadata ({err})") from err
+        raise BagError(f"{meta}: malformed rosbag2 metadata ({_yaml_problem(err)})") from err
+
+
+def _yaml_problem(err: Exception) -> str:
+    """A YAML error in one line: its problem and where (PyYAML's own message spans several lines)."""
+    mark = getattr(err, "problem_mark", None)
+    if isinstance(err, yaml.YAMLError) and mark is not None:
+        return f"{getattr(err, 'problem', None) or 'not YAML'} at line {mark.line + 1}, column {mark.column + 1}"
+    return " ".join(str(err).split())
 
 
 def scenario_from_custom(custom: dict[str, str], path: Path, overrides: list[str] = ()) -> Scenario | None:
@@ -85,7 +128,7 @@ def scenario_from_custom(custom: dict[str, str], path: Path, overrides: list[str
         try:
             doc = yaml.safe_load(custom.get(key) or "") or {}
         except yaml.YAMLError as err:
-            raise BagError(f"{path}: custom_data[{key!r}] holds malformed parameters ({err})") from err
+            raise BagError(f"{path}: custom_data[{key!r}] holds malformed parameters ({_yaml_problem(err)})") from err
         for node, section in (doc.items() if isinstance(doc, dict) else ()):
             node = str(node).lstrip("/")
             if node not in SCHEMAS or not isinstance(section, dict):
@@ -122,32 +165,52 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
         The scenario in force, when the bag does not carry its parameters (else they win).
     overrides:
         ``node.param=value`` items applied on top of the recorded parameters.
+
+    Raises
+    ------
+    BagError
+        The bag cannot be read (no metadata.yaml, a damaged file, malformed messages), carries no parameters
+        and none are given, or holds nothing to analyse (no state, no law tick).
     """
     path = Path(path)
     meta = read_metadata(path)
     custom = {str(k): str(v) for k, v in (meta.get("custom_data") or {}).items()}
     counts = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in meta.get("topics_with_message_count", [])}
     scn = scenario_from_custom(custom, path, overrides) or scenario
-    if counts.get(INTERNALS, 0) == 0:
-        raise BagError(f"{path}: no {INTERNALS} messages: this bag cannot be analysed (was the controller running?)")
+    if scn is None:
+        raise BagError(f"{path}: the bag carries no parameters (not recorded by wmm_recorder?): "
+                       "give the scenario with --config FILE")
+    run = BagRun(path=path, scenario=scn, custom=custom, counts=counts, ts={}, outputs=[], actuators=[])
+    try:
+        run.wall_s = float(custom["wmm.wall_s"]) if custom.get("wmm.wall_s") else None
+        run.lost = json.loads(custom["wmm.lost"]) if custom.get("wmm.lost") else {}
+    except ValueError as err:
+        raise BagError(f"{path}: malformed custom_data wmm.wall_s / wmm.lost ({err})") from err
     try:
         with Reader(path) as reader:
-            internals = _read_internals(reader)
-            states = _read_states(reader)
-            extra = _read_extra_metrics(reader)
-    except (ReaderError, OSError, ValueError, struct.error) as err:
-        raise BagError(f"{path}: cannot read the bag ({err})") from err
-    run = BagRun(path=path, scenario=scn, custom=custom, counts=counts, ts={}, outputs=[], actuators=[],
-                 extra_metrics=extra)
-    if custom.get("wmm.wall_s"):
-        run.wall_s = float(custom["wmm.wall_s"])
-    if custom.get("wmm.lost"):
-        run.lost = json.loads(custom["wmm.lost"])
-    _build_timeseries(run, internals, states)
+            streams = _read_streams(reader, scn)
+            run.extra_metrics = _read_extra_metrics(reader)
+    except BagError:
+        raise
+    except _READ_ERRORS as err:
+        raise BagError(f"{path}: cannot read the bag ({type(err).__name__}: {err})") from err
+    build_timeseries(run, streams)
     return run
 
 
-def _read_internals(reader: Reader):
+def _read_streams(reader: Reader, scn: Scenario) -> Streams:
+    st = Streams()
+    _read_internals(reader, st)
+    _read_states(reader, st)
+    for _, _, raw in _messages(reader, CLOCK):
+        t_ns = valid_clock_ns(raw)
+        if t_ns is not None and (st.clock_last_ns is None or t_ns > st.clock_last_ns):
+            st.clock_last_ns = t_ns
+    _read_commands(reader, st, scn)
+    return st
+
+
+def _read_internals(reader: Reader, st: Streams) -> None:
     cache = cdr.JointStateNames()
     stamps, rows, names = [], [], None
     for _, _, raw in _messages(reader, INTERNALS):
@@ -156,29 +219,78 @@ def _read_internals(reader: Reader):
             names = nm
         elif nm != names:
             raise BagError(f"{INTERNALS}: the signal names changed during the run ({len(names)} → {len(nm)})")
+        if len(pos) != len(nm):
+            raise BagError(f"{INTERNALS}: expected one value per name ({len(nm)}), got {len(pos)}")
         stamps.append(t_ns)
         rows.append(pos)
-    return np.array(stamps, dtype=np.int64), np.array(rows, dtype=float), list(names or ())
+    order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
+    st.tick_ns = np.array(stamps, dtype=np.int64)[order]
+    st.tick_vals = np.array(rows, dtype=float).reshape(len(stamps), len(names or ()))[order]
+    st.tick_names = list(names or ())
 
 
-def _read_states(reader: Reader) -> dict:
+def _read_states(reader: Reader, st: Streams) -> None:
     cache = cdr.JointStateNames()
-    js = {}
-    names = None
     for _, _, raw in _messages(reader, JOINT_STATES):
         t_ns, nm, pos, vel, eff = cdr.joint_state(raw, cache)
-        names = nm
-        js[t_ns] = (nm, pos.copy(), vel.copy(), eff.copy())
-    odom = {}
+        old = st.js.get(t_ns)
+        if old is not None and (old[0] != nm or not np.array_equal(old[1], pos)):
+            st.js_conflicts += 1  # not a re-offer (the same state again): the sim was reset
+        st.js_names = list(nm)
+        st.js[t_ns] = (nm, pos.copy(), vel.copy(), eff.copy())
     for _, _, raw in _messages(reader, ODOM):
         t_ns, pose, twist = cdr.odometry(raw)
-        odom[t_ns] = (pose.copy(), twist.copy())
-    # stamped commands (protocol v2): one per answered state (a re-answer of a re-offer repeats a stamp);
-    # bags from before it have the Float64MultiArray commands only
-    answered = {cdr.joint_state(raw, cache)[0] for _, _, raw in _messages(reader, JOINT_COMMANDS)}
-    n_cmd = len(answered) if answered else sum(1 for _ in _messages(reader, COMMANDS))
-    return {"js": js, "odom": odom, "js_names": list(names or ()), "n_commands": n_cmd,
-            "command_topic": JOINT_COMMANDS if answered else COMMANDS}
+        st.odom[t_ns] = (pose.copy(), twist.copy())
+
+
+def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
+    """The commands the sim could have applied, as (stamp, τ in the internals' actuator order): the stamped
+    ones (protocol v2), else the Float64MultiArray ones of an older bag (in the sim's actuator order)."""
+    actuators = suffixes(st.tick_names, "tau/")
+    index = {a: i for i, a in enumerate(actuators)}
+    cache = cdr.JointStateNames()
+    stamps, taus, refused = [], [], 0
+    for _, _, raw in _messages(reader, JOINT_COMMANDS):
+        t_ns, nm, _, _, eff = cdr.joint_state(raw, cache)
+        if sorted(nm) != sorted(actuators) or len(eff) != len(nm) or not np.all(np.isfinite(eff)):
+            refused += 1
+            continue
+        tau = np.empty(len(actuators))
+        tau[[index[a] for a in nm]] = eff
+        stamps.append(t_ns)
+        taus.append(tau)
+    topic = JOINT_COMMANDS
+    if not stamps and not refused:
+        topic = COMMANDS
+        order = _array_order(scn, actuators)
+        ts = jazzy_typestore()
+        for conn, t_ns, raw in _messages(reader, COMMANDS):
+            data = np.asarray(ts.deserialize_cdr(raw, conn.msgtype).data, dtype=float)
+            if order is None or len(data) != len(order) or not np.all(np.isfinite(data)):
+                refused += 1
+                continue
+            stamps.append(t_ns)
+            taus.append(data[order])
+    order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
+    st.cmd_ns = np.array(stamps, dtype=np.int64)[order]
+    st.cmd_tau = np.array(taus, dtype=float).reshape(len(stamps), len(actuators))[order]
+    st.cmd_topic, st.cmd_refused = topic, refused
+
+
+def _array_order(scn: Scenario, actuators: list[str]) -> np.ndarray | None:
+    """Index into a Float64MultiArray command (the sim's ``actuators``, empty = robot file order) per actuator
+    of the internals; None when they are not the same names."""
+    sim_order = list(scn.sim.get("actuators") or ())
+    if not sim_order:
+        from wmm_control.model.description import load_description
+
+        try:
+            sim_order = list(load_description(scn.sim["model.description"]).actuators)
+        except WmmError:
+            return None
+    if sorted(sim_order) != sorted(actuators):
+        return None
+    return np.array([sim_order.index(a) for a in actuators])
 
 
 def _read_extra_metrics(reader: Reader) -> dict:
@@ -194,120 +306,3 @@ def _read_extra_metrics(reader: Reader) -> dict:
                     except ValueError:
                         extra[kv.key] = kv.value
     return extra
-
-
-def _suffixes(names: list[str], prefix: str) -> list[str]:
-    """["y/x_R", "y/y_R", "e/x_R"], "y/" → ["x_R", "y_R"] (message order)."""
-    return [n[len(prefix):] for n in names if n.startswith(prefix)]
-
-
-def _build_timeseries(run: BagRun, internals, states) -> None:
-    stamps, vals, names = internals
-    scn = run.scenario
-    sim = scn.sim if scn else {}
-    order = np.argsort(stamps, kind="stable")
-    stamps, vals = stamps[order], vals[order]
-    if len(np.unique(stamps)) != len(stamps):
-        run.notes.append("internals: repeated stamps (the sim was reset): rows kept in time order")
-    dt = float(sim["dt"]) if sim else (float(stamps[1] - stamps[0]) / NS if len(stamps) > 1 else 0.0)
-    dt_ns = int(round(dt * NS)) if dt > 0 else 1
-    k = np.rint(stamps / dt_ns).astype(np.int64)
-    if sim and sim.get("duration", 0) > 0:
-        n_steps = int(round(sim["duration"] / dt))
-        keep = k < n_steps
-        stamps, vals, k = stamps[keep], vals[keep], k[keep]
-    N = len(stamps)
-    col = {n: i for i, n in enumerate(names)}
-    outputs, actuators = _suffixes(names, "y/"), _suffixes(names, "tau/")
-    run.outputs, run.actuators = outputs, actuators
-    ts = run.ts
-    ts["t"] = k * dt if sim else stamps / NS  # t_k = k dt exactly as `wmm run` computes it
-    for sig in ("y", "y_d", "e", "mu", "eps", "z"):
-        ts[sig] = vals[:, [col[f"{sig}/{o}"] for o in outputs]]
-    ts["tau_cmd"] = vals[:, [col[f"tau_cmd/{a}"] for a in actuators]]
-    tau_ctl = vals[:, [col[f"tau/{a}"] for a in actuators]]
-    ts["W_norm"], ts["V_norm"] = vals[:, col["W_norm"]], vals[:, col["V_norm"]]
-    a_idx = sorted((int(n.split("/")[1]), i) for n, i in col.items() if n.startswith("alpha/"))
-    ts["alpha"] = vals[:, [i for _, i in a_idx]]
-    desc = _description(sim)
-    ts["tau"] = _applied_torque(run, stamps, dt_ns, tau_ctl, actuators, states, desc, sim)
-    ts["q"], ts["v"] = _state(run, stamps, states, desc)
-    if states["n_commands"] < N:
-        run.notes.append(f"{states['command_topic']}: {states['n_commands']} commands for {N} ticks")
-
-
-def _description(sim: dict):
-    if not sim:
-        return None
-    from wmm_control.model.description import load_description
-
-    try:
-        return load_description(sim["model.description"])
-    except WmmError:
-        return None
-
-
-def _applied_torque(run, stamps, dt_ns, tau_ctl, actuators, states, desc, sim) -> np.ndarray:
-    js, js_names = states["js"], states["js_names"]
-    if desc is not None:
-        file_order = list(desc.actuators)
-        joint_of = {a: desc.actuator_joints[file_order.index(a)] for a in actuators if a in file_order}
-        limit = np.minimum(float(sim["limits.torque"]), np.asarray(desc.ctrl_limit, dtype=float))
-        limit = np.array([limit[file_order.index(a)] if a in file_order else np.inf for a in actuators])
-    else:
-        joint_of, limit = {a: a for a in actuators}, np.full(len(actuators), np.inf)
-    tau = np.clip(tau_ctl, -limit, limit)
-    if js_names and all(j in js_names for j in joint_of.values()) and len(joint_of) == len(actuators):
-        idx = [js_names.index(joint_of[a]) for a in actuators]
-        missing = 0
-        for r, t_ns in enumerate(stamps[:-1]):
-            nxt = js.get(int(t_ns) + dt_ns)
-            if nxt is None:
-                missing += 1
-                continue
-            tau[r] = nxt[3][idx]
-        if missing:
-            run.notes.append(f"{JOINT_STATES}: {missing} states missing: their applied torque is the command's")
-    else:
-        run.notes.append(f"{JOINT_STATES}: no effort for every actuator: applied torque = the command's")
-    return tau
-
-
-def _state(run, stamps, states, desc) -> tuple[np.ndarray, np.ndarray]:
-    js, odom, js_names = states["js"], states["odom"], states["js_names"]
-    N = len(stamps)
-    if desc is not None:
-        joints = list(desc.steer_joints) + list(desc.arm_joints)
-        m, s = desc.platform.m, desc.platform.s
-    else:
-        joints = [j for j in js_names if not j.startswith("wheel")]
-        m, s = 3, 0
-    q = np.full((N, 3 + len(joints)), np.nan)
-    v = np.full((N, m + len(joints)), np.nan)
-    if not all(j in js_names for j in joints):
-        run.notes.append(f"{JOINT_STATES}: joints {joints} not all present: q, v left NaN")
-        return q, v
-    idx = [js_names.index(j) for j in joints]
-    twist = np.full((N, 3), np.nan)
-    for r, t_ns in enumerate(stamps):
-        t_ns = int(t_ns)
-        if t_ns in js:
-            q[r, 3:], v[r, m:] = js[t_ns][1][idx], js[t_ns][2][idx]
-        if t_ns in odom:
-            pose, tw = odom[t_ns]
-            x, y, _, ox, oy, oz, ow = pose
-            q[r, 0], q[r, 1] = x, y
-            q[r, 2] = math.atan2(2.0 * (ow * oz + ox * oy), 1.0 - 2.0 * (oy * oy + oz * oz))
-            twist[r] = tw[0], tw[1], tw[5]
-    ok = np.isfinite(q[:, 2])
-    q[ok, 2] = np.unwrap(q[ok, 2])
-    if desc is None:
-        v[:, :3] = twist
-        return q, v
-    plat, prm = desc.platform, desc.params
-    A_pinv = np.linalg.pinv(np.vstack([plat.Q(np.zeros(0), prm), plat.b(np.zeros(0), prm)])) if s == 0 else None
-    for r in range(N):
-        A = A_pinv if A_pinv is not None else np.linalg.pinv(
-            np.vstack([plat.Q(q[r, 3:3 + s], prm), plat.b(q[r, 3:3 + s], prm)]))
-        v[r, :m] = A @ twist[r]
-    return q, v

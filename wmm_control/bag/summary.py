@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from wmm_control.bag.timeseries import LOOP_KEYS
+
 __all__ = ["summary_table"]
 
 
@@ -10,7 +12,8 @@ def _unit(name: str) -> str:
 
 
 def summary_table(m: dict) -> str:
-    """Violations, RMS errors per output, max torque per actuator, saturation and real-time factor."""
+    """Violations, RMS errors per output, max torque per actuator, saturation and real-time factor; for a bag,
+    what the loop did."""
     lines = [f"scenario {m['scenario']} · controller {m['controller']} · plant {m['plant']} · "
              f"{m['duration_s']:.3f} s sim ({m['steps']} steps of {m['dt_s'] * 1e3:g} ms)",
              f"PPF violations: {m['ppf_violations']} samples (min margin {m['ppf_min_margin']:.3f}; 0.5 = centred)",
@@ -25,7 +28,12 @@ def summary_table(m: dict) -> str:
     rtf = m.get("realtime_factor", float("nan"))
     lines += ["", f"saturated steps: {100 * m['saturation_fraction']:.1f} % · finite: {'yes' if m['finite'] else 'NO'}"
                   f" · real-time factor {rtf:.2f} (wall {m.get('wall_s', float('nan')):.1f} s)"]
-    extra = {k: v for k, v in m.items() if k not in _KEYS}
+    if "state_count" in m:  # a bag: what the loop did
+        lines.append(f"loop: {m['state_count']} states, {m['law_ticks']} law ticks, {m['command_count']} commands; "
+                     f"{m['zero_effort_ticks']} states at zero effort, {100 * m['late_command_fraction']:.1f} % "
+                     f"answered late or not at all; sim time {m['sim_time_s']:.3f} s of {m['scenario_duration_s']:g} s"
+                     + ("" if m["complete"] else " — INCOMPLETE"))
+    extra = {k: v for k, v in m.items() if k not in _KEYS and k not in LOOP_KEYS}
     if extra:
         lines.append(" · ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in extra.items()))
     return "\n".join(lines)

@@ -1,9 +1,15 @@
 """`wmm analyze BAG --out DIR`: metrics.json (the schema of `wmm run`) + the paper's Figs 5-9 (PNG);
-with ``--compare BAG2``, Fig. 10. BAG may also be the DIR (or timeseries.npz) of a `wmm run`."""
+with ``--compare BAG2``, Fig. 10. BAG may also be the DIR (or timeseries.npz) of a `wmm run`.
+
+Exit codes: 0 = analysed; 1 = analysed (metrics.json and figures written) but the bag's run is incomplete —
+its sim did not reach the scenario's duration (a locked-out or stopped run; one line on stderr says how far it
+got); 2 = BAG cannot be read (one line on stderr; nothing written, no output folder created).
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 __all__ = ["add_arguments", "main"]
@@ -21,7 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Analyse; print the summary table and where the files are."""
+    """Analyse; print the summary table and where the files are; 1 (with the reason) for an incomplete run."""
     from wmm_control.bag.analysis import analyze
     from wmm_control.bag.summary import summary_table
 
@@ -32,4 +38,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"note: {note}")
     out = Path(args.out)
     print(f"wrote {out / 'metrics.json'}" + (f" and {len(paths)} figures in {out / 'figures'}" if paths else ""))
+    if run.problem:
+        print(f"wmm analyze: {run.problem}; metrics.json written ({out / 'metrics.json'})", file=sys.stderr)
+        return 1
     return 0

@@ -1,0 +1,252 @@
+"""The decoded streams of a bag → the per-step time series of `wmm run` on the bag's state timeline (ROS-free).
+
+The rules (rows, held ticks, applied torque, what is counted) are in the docstring of
+:mod:`wmm_control.bag.reader`; which tick and which command belong to a state is
+:mod:`wmm_control.bag.alignment`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wmm_control.bag.alignment import align, publish_every, row_period_ns
+from wmm_control.bag.errors import BagError
+from wmm_control.bag.topics import INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM
+from wmm_control.errors import WmmError
+
+__all__ = ["Streams", "build_timeseries", "suffixes", "TRACKING_SIGNALS", "LOOP_KEYS"]
+
+NS = 1_000_000_000
+TRACKING_SIGNALS = ("y", "y_d", "e", "mu", "eps", "z")  # internals "<signal>/<output>"
+#: The metrics keys a bag adds to the schema of `wmm run` (what the loop did, over the states of the run):
+#: state_count — distinct /joint_states stamps (t < duration); command_count — commands the sim could take
+#: (the actuators' names, finite efforts); law_ticks — internals messages (one per law tick);
+#: zero_effort_ticks — states whose command in force (:mod:`~wmm_control.bag.alignment`) has all efforts 0, or
+#: that have none; late_command_fraction — the fraction of states without a command stamped with them;
+#: sim_time_s — the last /clock or state + dt (the sim time the run reached); scenario_duration_s — the
+#: scenario's duration (0: open-ended); complete — sim_time_s reached it (true without one).
+LOOP_KEYS = ("state_count", "command_count", "law_ticks", "zero_effort_ticks", "late_command_fraction",
+             "sim_time_s", "scenario_duration_s", "complete")
+
+
+@dataclass
+class Streams:
+    """What a bag holds, decoded: internals and commands sorted by stamp (stable), states by stamp."""
+
+    tick_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # internals stamps [ns]
+    tick_vals: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # internals rows (position)
+    tick_names: list[str] = field(default_factory=list)  # internals signal names
+    js: dict = field(default_factory=dict)  # stamp [ns] → (names, position, velocity, effort) of /joint_states
+    js_names: list[str] = field(default_factory=list)
+    js_conflicts: int = 0  # stamps recorded with two different states (a reset of the sim)
+    odom: dict = field(default_factory=dict)  # stamp [ns] → (pose [x y z qx qy qz qw], twist [6]) of /odom
+    cmd_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # command stamps [ns]
+    cmd_tau: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # τ per command, internals' actuator order
+    cmd_topic: str = JOINT_COMMANDS
+    cmd_refused: int = 0  # commands the sim refuses (names, length, non-finite): ignored
+    clock_last_ns: int | None = None  # the latest valid /clock [ns]
+
+
+def suffixes(names: list[str], prefix: str) -> list[str]:
+    """["y/x_R", "y/y_R", "e/x_R"], "y/" → ["x_R", "y_R"] (message order)."""
+    return [n[len(prefix):] for n in names if n.startswith(prefix)]
+
+
+def _columns(names: list[str], outputs: list[str], actuators: list[str]) -> dict[str, int]:
+    col = {n: i for i, n in enumerate(names)}
+    need = [f"{s}/{o}" for s in TRACKING_SIGNALS for o in outputs] + \
+        [f"{s}/{a}" for s in ("tau_cmd", "tau") for a in actuators] + ["W_norm", "V_norm"]
+    missing = [n for n in need if n not in col]
+    if not outputs or not actuators or missing:
+        raise BagError(f"{INTERNALS}: expected the signals y/<output> … tau/<actuator>, W_norm, V_norm of the ROS "
+                       f"interface contract; missing {', '.join(missing[:4]) or 'y/…, tau/…'} "
+                       f"(got {len(names)} names: {', '.join(names[:4])}…)")
+    return col
+
+
+def build_timeseries(run, st: Streams) -> None:
+    """Fill ``run`` (a :class:`~wmm_control.bag.reader.BagRun` with its scenario) from the streams: ts, outputs,
+    actuators, dt_s, duration_s, loop, notes."""
+    sim = run.scenario.sim
+    dt = float(sim["dt"])
+    dt_ns = int(round(dt * NS))
+    end_ns = int(round(sim["duration"] / dt)) * dt_ns if sim["duration"] > 0 else None
+    realtime = sim["mode"] == "realtime"
+    every = publish_every(dt, float(sim["publish_rate_hz"])) if realtime else 1
+    state_ns = np.array(sorted(st.js), dtype=np.int64)
+    tick_ns, tick_vals, cmd_ns, cmd_tau = st.tick_ns, st.tick_vals, st.cmd_ns, st.cmd_tau
+    if end_ns is not None:  # the run: t < duration (the sim publishes nothing later)
+        state_ns = state_ns[state_ns < end_ns]
+        tick_vals, tick_ns = tick_vals[tick_ns < end_ns], tick_ns[tick_ns < end_ns]
+        cmd_tau, cmd_ns = cmd_tau[cmd_ns < end_ns], cmd_ns[cmd_ns < end_ns]
+    reached = [t for t in (st.clock_last_ns, state_ns[-1] if len(state_ns) else None) if t is not None]
+    sim_time_ns = max(reached) + dt_ns if reached else 0
+    where = f"the sim reached {sim_time_ns / NS:.3f} s of {sim['duration']:g} s"
+    if not len(state_ns):
+        raise BagError(f"{run.path}: no {JOINT_STATES} message in the run ({where}): nothing to analyse")
+    if not len(tick_ns):
+        raise BagError(f"{run.path}: no law tick ({INTERNALS} is empty; {where}): nothing to analyse (was the "
+                       "controller running, or the run locked out at its start?)")
+    names = st.tick_names
+    outputs, actuators = suffixes(names, "y/"), suffixes(names, "tau/")
+    col = _columns(names, outputs, actuators)
+    run.outputs, run.actuators = outputs, actuators
+    own = np.full(len(state_ns), not realtime)  # lockstep: the answer to a state is applied from it on
+    if realtime and sim["wait_for_controller"]:
+        own[state_ns == 0] = True  # the realtime sim starts stepping on the answer to t = 0
+    al = align(state_ns, tick_ns, cmd_ns, cmd_tau, own_answer=own)
+    run.loop = {
+        "state_count": int(len(state_ns)),
+        "command_count": int(len(cmd_ns)),
+        "law_ticks": int(len(tick_ns)),
+        "zero_effort_ticks": int(np.sum(al.zero)),
+        "late_command_fraction": float(np.mean(~al.answered)),
+        "sim_time_s": sim_time_ns / NS,
+        "scenario_duration_s": float(sim["duration"]),
+        "complete": end_ns is None or sim_time_ns >= end_ns,
+    }
+    _loop_notes(run, st, al, state_ns, tick_ns)
+
+    rows = al.tick >= 0  # from the state of the first law tick on
+    row_ns, tick, held, command = state_ns[rows], al.tick[rows], al.held[rows], al.command[rows]
+    period_ns, on_grid, from_params = row_period_ns(state_ns, dt_ns, every)
+    if not from_params:
+        run.notes.append(f"{JOINT_STATES}: the states are not on the parameters' grid (dt = {dt:g} s, every "
+                         f"{every}): t from the stamps, row period = the median interval {period_ns / NS:g} s"
+                         if not on_grid else
+                         f"{JOINT_STATES}: the median state interval {period_ns / NS:g} s is not the parameters' "
+                         f"{every * dt:g} s: it is the row period")
+    run.dt_s = dt * every if from_params else period_ns / NS
+    slots = int((row_ns[-1] - row_ns[0]) // period_ns) + 1 if period_ns > 0 else 1
+    run.duration_s = slots * run.dt_s
+    ts = run.ts
+    ts["t"] = (row_ns // dt_ns) * dt if on_grid else row_ns / NS  # t_k = k dt exactly as `wmm run` computes it
+    vals = tick_vals[tick]
+    for sig in TRACKING_SIGNALS:
+        ts[sig] = vals[:, [col[f"{sig}/{o}"] for o in outputs]]
+    ts["tau_cmd"] = vals[:, [col[f"tau_cmd/{a}"] for a in actuators]]
+    ts["W_norm"], ts["V_norm"] = vals[:, col["W_norm"]], vals[:, col["V_norm"]]
+    a_idx = sorted((int(n.split("/")[1]), i) for n, i in col.items() if n.startswith("alpha/"))
+    ts["alpha"] = vals[:, [i for _, i in a_idx]]
+    desc = _description(sim)
+    tau_tick = vals[:, [col[f"tau/{a}"] for a in actuators]]
+    tau_force = np.zeros_like(tau_tick)
+    tau_force[command >= 0] = cmd_tau[command[command >= 0]]
+    # the torque from S_r on: lockstep, the answer to S_r (its tick's command where the bag lacks the command);
+    # realtime, the newest command received before S_r
+    tau_ctl = tau_force if realtime else np.where(held[:, None], tau_force, tau_tick)
+    ts["tau"] = _applied_torque(run, row_ns, dt_ns, tau_ctl, st, desc, sim)
+    ts["q"], ts["v"] = _state(run, row_ns, st, desc)
+
+
+def _loop_notes(run, st: Streams, al, state_ns: np.ndarray, tick_ns: np.ndarray) -> None:
+    n = len(state_ns)
+    if st.js_conflicts:
+        run.notes.append(f"{JOINT_STATES}: {st.js_conflicts} stamps carry two different states (the sim was reset?): "
+                         "the last one recorded is used")
+    before = int(np.sum(al.tick < 0))
+    if before:
+        run.notes.append(f"{JOINT_STATES}: {before} of {n} states before the first law tick: not in the time series")
+    held = int(np.sum(al.held))
+    if held:
+        run.notes.append(f"{INTERNALS}: the law did not run on {held} of {n} states: their tracking signals are "
+                         "held from the tick before")
+    off = int(np.sum(~np.isin(tick_ns, state_ns)))
+    if off:
+        run.notes.append(f"{INTERNALS}: {off} law ticks on states the bag does not hold: not in the time series")
+    answered = int(np.sum(al.answered))
+    if answered < n:
+        run.notes.append(f"{st.cmd_topic}: {answered} commands for {n} states")
+    if st.cmd_refused:
+        run.notes.append(f"{st.cmd_topic}: {st.cmd_refused} commands the sim refuses (names, length or non-finite "
+                         "effort): ignored")
+
+
+def _description(sim: dict):
+    from wmm_control.model.description import load_description
+
+    try:
+        return load_description(sim["model.description"])
+    except WmmError:
+        return None
+
+
+def _applied_torque(run, row_ns, dt_ns, tau_ctl, st: Streams, desc, sim) -> np.ndarray:
+    """The effort of the state stamped S + dt where the bag has it, else ``tau_ctl`` clipped to the limit."""
+    js, js_names, actuators = st.js, st.js_names, run.actuators
+    if desc is not None:
+        file_order = list(desc.actuators)
+        joint_of = {a: desc.actuator_joints[file_order.index(a)] for a in actuators if a in file_order}
+        limit = np.minimum(float(sim["limits.torque"]), np.asarray(desc.ctrl_limit, dtype=float))
+        limit = np.array([limit[file_order.index(a)] if a in file_order else np.inf for a in actuators])
+    else:
+        joint_of, limit = {a: a for a in actuators}, np.full(len(actuators), np.inf)
+    tau = np.clip(tau_ctl, -limit, limit)
+    if not (js_names and len(joint_of) == len(actuators) and all(j in js_names for j in joint_of.values())):
+        run.notes.append(f"{JOINT_STATES}: no effort for every actuator: applied torque = the command's")
+        return tau
+    missing, index = 0, {}
+    for r, t_ns in enumerate(row_ns):
+        nxt = js.get(int(t_ns) + dt_ns)
+        if nxt is None or len(nxt[3]) != len(nxt[0]):
+            missing += r < len(row_ns) - 1  # the last state has no successor in any run
+            continue
+        names = nxt[0]
+        if names not in index:
+            index[names] = [names.index(joint_of[a]) for a in actuators]
+        tau[r] = nxt[3][index[names]]
+    if missing:
+        run.notes.append(f"{JOINT_STATES}: no state one step after {missing} states: their applied torque is the "
+                         "command's")
+    return tau
+
+
+def _state(run, row_ns, st: Streams, desc) -> tuple[np.ndarray, np.ndarray]:
+    js, odom, js_names = st.js, st.odom, st.js_names
+    N = len(row_ns)
+    if desc is not None:
+        joints = list(desc.steer_joints) + list(desc.arm_joints)
+        m, s = desc.platform.m, desc.platform.s
+    else:
+        joints = [j for j in js_names if not j.startswith("wheel")]
+        m, s = 3, 0
+    q = np.full((N, 3 + len(joints)), np.nan)
+    v = np.full((N, m + len(joints)), np.nan)
+    if not all(j in js_names for j in joints):
+        run.notes.append(f"{JOINT_STATES}: joints {joints} not all present: q, v left NaN")
+        return q, v
+    twist = np.full((N, 3), np.nan)
+    no_odom, index = 0, {}
+    for r, t_ns in enumerate(row_ns):
+        t_ns = int(t_ns)
+        names, pos, vel, _ = js[t_ns]
+        if names not in index:
+            index[names] = [names.index(j) for j in joints] if all(j in names for j in joints) else None
+        idx = index[names]
+        if idx is not None and len(pos) == len(names) and len(vel) == len(names):
+            q[r, 3:], v[r, m:] = pos[idx], vel[idx]
+        if t_ns not in odom:
+            no_odom += 1
+            continue
+        pose, tw = odom[t_ns]
+        x, y, _, ox, oy, oz, ow = pose
+        q[r, 0], q[r, 1] = x, y
+        q[r, 2] = math.atan2(2.0 * (ow * oz + ox * oy), 1.0 - 2.0 * (oy * oy + oz * oz))
+        twist[r] = tw[0], tw[1], tw[5]
+    if no_odom:
+        run.notes.append(f"{ODOM}: no odometry for {no_odom} of {N} states: their platform pose and rates are NaN")
+    ok = np.isfinite(q[:, 2])
+    q[ok, 2] = np.unwrap(q[ok, 2])
+    if desc is None:
+        v[:, :3] = twist
+        return q, v
+    plat, prm = desc.platform, desc.params
+    A_pinv = np.linalg.pinv(np.vstack([plat.Q(np.zeros(0), prm), plat.b(np.zeros(0), prm)])) if s == 0 else None
+    for r in range(N):
+        A = A_pinv if A_pinv is not None else np.linalg.pinv(
+            np.vstack([plat.Q(q[r, 3:3 + s], prm), plat.b(q[r, 3:3 + s], prm)]))
+        v[r, :m] = A @ twist[r]
+    return q, v

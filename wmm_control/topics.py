@@ -6,7 +6,7 @@ keeps only ``depth`` unacknowledged samples, so the recorded streams are publish
 """
 
 __all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
-           "RECORDED_DEPTH"]
+           "RECORDED_DEPTH", "publish_every"]
 
 CLOCK = "/clock"
 JOINT_STATES = "/joint_states"
@@ -17,3 +17,9 @@ JOINT_COMMANDS = "/wmm_controller/joint_commands"  # stamped JointState: the con
 INTERNALS = "/wmm_controller/internals"
 DIAGNOSTICS = "/diagnostics"
 RECORDED_DEPTH = 1000
+
+
+def publish_every(dt: float, publish_rate_hz: float) -> int:
+    """Steps per published state of the realtime sim (``publish_rate_hz`` 0: every step): the sim publishes the
+    state after steps k with k % every == every - 1 (the bag's analysis reads the same schedule)."""
+    return max(1, int(round(1.0 / (dt * publish_rate_hz)))) if publish_rate_hz > 0 else 1

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Alignment", "align", "publish_every", "row_period_ns"]
+__all__ = ["Alignment", "align", "row_period_ns"]
 
 
 @dataclass(frozen=True)
@@ -60,11 +60,6 @@ def align(state_ns: np.ndarray, tick_ns: np.ndarray, cmd_ns: np.ndarray, cmd_tau
     if len(cmd_ns):
         zero |= np.all(cmd_tau[np.maximum(command, 0)] == 0.0, axis=1)
     return Alignment(tick=tick, held=held & has, command=command, answered=answered, zero=zero)
-
-
-def publish_every(dt: float, publish_rate_hz: float) -> int:
-    """Steps per published state of the sim (``publish_rate_hz`` 0: every step), as the sim decimates."""
-    return max(1, int(round(1.0 / (dt * publish_rate_hz)))) if publish_rate_hz > 0 else 1
 
 
 def row_period_ns(state_ns: np.ndarray, dt_ns: int, every: int) -> tuple[int, bool, bool]:

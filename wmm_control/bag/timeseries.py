@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wmm_control.bag.alignment import align, publish_every, row_period_ns
+from wmm_control.bag.alignment import align, row_period_ns
+from wmm_control.topics import publish_every
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.topics import INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM
 from wmm_control.errors import WmmError

@@ -218,12 +218,16 @@ def main(args: argparse.Namespace) -> int:
 def _report(run, out: Path, bag: Path, figures, wall: float, duration: float, steps: int) -> bool:
     counts = run.counts
     lock = {t: counts.get(t, 0) for t in ("/joint_states", "/wmm_controller/joint_commands", "/wmm_controller/internals")}
-    # one law tick per step; a state offered again (the controller slow to answer) repeats a state and its answer
-    ok = lock["/wmm_controller/internals"] == steps and all(n >= steps for n in lock.values())
-    again = lock["/joint_states"] - steps
     size = sum(f.stat().st_size for f in bag.iterdir() if f.is_file())
-    print(f"\nlockstep: {steps} steps; " + ", ".join(f"{t} {n}" for t, n in lock.items())
-          + (("  (one command per state" + (f", {again} re-offered)" if again else ")")) if ok else "  ← MISMATCH"))
+    if run.scenario.sim["mode"] == "lockstep":
+        # one law tick per step; a state offered again (the controller slow to answer) repeats a state and its answer
+        ok = lock["/wmm_controller/internals"] == steps and all(n >= steps for n in lock.values())
+        again = lock["/joint_states"] - steps
+        print(f"\nlockstep: {steps} steps; " + ", ".join(f"{t} {n}" for t, n in lock.items())
+              + (("  (one command per state" + (f", {again} re-offered)" if again else ")")) if ok else "  ← MISMATCH"))
+    else:  # realtime: nobody waits for anybody, so no one-to-one count (the summary's "loop:" line has the counts)
+        ok = bool(run.metrics.get("complete", True))
+        print(f"\nrealtime: {steps} steps" + ("" if ok else "  ← INCOMPLETE (the sim stopped early)"))
     for note in run.notes:
         print(f"note: {note}")
     print(f"wall time {wall:.1f} s (stack start to bag closed); bag {size / 1e6:.1f} MB "

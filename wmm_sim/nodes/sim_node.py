@@ -55,6 +55,7 @@ from wmm_control.nodes.ros_params import LiveParams
 from wmm_control.nodes.spin import HotCallbackGroup, drain, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
 from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, Partner, PendingState, Reason, log_due
+from wmm_control.topics import publish_every
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.plants import make_plant
 
@@ -101,7 +102,7 @@ class SimNode(Node):
             raise ConfigError(f"publish_rate_hz: lockstep publishes every step (one command per "
                               f"state); expected 0, got {P['publish_rate_hz']}")
         rate = P["publish_rate_hz"]
-        self._publish_every = max(1, int(round(1.0 / (plant.dt * rate)))) if rate > 0 else 1
+        self._publish_every = publish_every(plant.dt, rate)
         self._tau_max0 = np.array(plant.tau_max, dtype=float)
         self._tau_limit = np.minimum(P["limits.torque"], self._tau_max0)
         self._encoder = StateEncoder(desc)

@@ -25,7 +25,8 @@ def check_types(scn):
             spec = SCHEMAS[node][key]
             if spec.type == "double":
                 assert isinstance(val, float) and math.isfinite(val)
-                assert (spec.lo is None or val >= spec.lo) and (spec.hi is None or val <= spec.hi)
+                assert (spec.lo is None or val > spec.lo or (val == spec.lo and not spec.lo_open)) and (
+                    spec.hi is None or val <= spec.hi)
             elif spec.type == "integer":
                 assert isinstance(val, int) and not isinstance(val, bool)
             elif spec.type == "bool":

@@ -96,8 +96,8 @@ def test_controller_change_applies_at_the_next_tick():
 @pytest.mark.parametrize("values,reason", [
     ({"gains.kd": [1.0] * 4}, "not SPR"),  # k_d − β1 = 0: (48) fails
     ({"gains.kp": [50.0] * 3}, "expected 4 values"),
-    ({"ppf.b": [4.0, -1.0, 2.5, 2.5]}, "expected a value in [0.0, inf]"),
-    ({"ppf.a": [0.0, 4.0, 2.5, 2.5]}, "must be > 0"),
+    ({"ppf.b": [4.0, -1.0, 2.5, 2.5]}, "expected a value in (0.0, inf]"),
+    ({"ppf.a": [0.0, 4.0, 2.5, 2.5]}, "expected a value in (0.0, inf], got 0.0"),
     ({"ppf.mu0": [1e-4] * 4, "ppf.mu_inf": [1e-4] * 4}, "violates (17)"),
     ({"ppf.mu_inf": [2.0] * 4}, "μ∞ ≤ μ0"),
     ({"rate_hz": 500.0}, "read-only"),

@@ -32,10 +32,21 @@ class ParamSpec:
     hi: float | None = None
     choices: tuple[str, ...] = ()
     live: bool = True  # may be changed while running (ros2 param set)
+    lo_open: bool = False  # the lower bound itself is excluded: (lo, hi]
+
+    @property
+    def range_text(self) -> str:
+        """The range as written in messages and docs: [lo, hi] or (lo, hi]."""
+        return f"{'(' if self.lo_open else '['}{self.lo}, {self.hi}]"
 
 
-def _p(name, typ, default, desc, lo=None, hi=None, choices=(), live=True):
-    return ParamSpec(name, typ, default, desc, lo, hi, tuple(choices), live)
+def _p(name, typ, default, desc, lo=None, hi=None, choices=(), live=True, lo_open=False):
+    return ParamSpec(name, typ, default, desc, lo, hi, tuple(choices), live, lo_open)
+
+
+def _pos(name, typ, default, desc, hi=float("inf"), **kw):
+    """A parameter that must be > 0 (the math divides by it, or the paper requires it)."""
+    return _p(name, typ, default, desc, 0.0, hi, lo_open=True, **kw)
 
 
 INF = float("inf")
@@ -53,17 +64,17 @@ CONTROLLER = [
        "θ_d [rad]: desired arm configuration placing the virtual point P_R (10)", -10.0, 10.0, live=False),
     _p("nominal_compensation", BOOL, False,
        "add the model-known part of N(x_w) (31) as feedforward (false = exactly the paper)"),
-    _p("gains.kp", FLOATS, [50.0] * 4, "K_P (per output)", 0.0, INF),
-    _p("gains.ki", FLOATS, [4.0] * 4, "K_I (per output)", 0.0, INF),
-    _p("gains.kd", FLOATS, [50.0] * 4, "K_D (per output)", 0.0, INF),
-    _p("gains.beta1", FLOATS, [], "β1 of (47) (empty = k_p/k_d, (48))", 0.0, INF),
-    _p("gains.beta2", FLOATS, [], "β2 of (47) (empty = k_i/k_d, (48))", 0.0, INF),
-    _p("ppf.a", FLOATS, [4.0, 4.0, 2.5, 2.5], "a_j of (17): lower bound −a_j μ_j", 0.0, INF),
-    _p("ppf.b", FLOATS, [4.0, 4.0, 2.5, 2.5], "b_j of (17): upper bound b_j μ_j", 0.0, INF),
-    _p("ppf.p", FLOATS, [2.0] * 4, "p_j of the transformation (25)", 0.0, INF),
-    _p("ppf.mu0", FLOATS, [1.0] * 4, "μ_j0 of (18)", 0.0, INF),
-    _p("ppf.mu_inf", FLOATS, [0.05] * 4, "μ_j∞ of (18)", 0.0, INF),
-    _p("ppf.lambda", FLOATS, [0.2] * 4, "λ_j of (18) [1/s]", 0.0, INF),
+    _pos("gains.kp", FLOATS, [50.0] * 4, "K_P (per output; SPR (48): > 0)"),
+    _pos("gains.ki", FLOATS, [4.0] * 4, "K_I (per output; SPR (48): > 0)"),
+    _pos("gains.kd", FLOATS, [50.0] * 4, "K_D (per output; SPR (48): > 0)"),
+    _pos("gains.beta1", FLOATS, [], "β1 of (47) (empty = k_p/k_d, (48))"),
+    _pos("gains.beta2", FLOATS, [], "β2 of (47) (empty = k_i/k_d, (48))"),
+    _pos("ppf.a", FLOATS, [4.0, 4.0, 2.5, 2.5], "a_j of (17): lower bound −a_j μ_j"),
+    _pos("ppf.b", FLOATS, [4.0, 4.0, 2.5, 2.5], "b_j of (17): upper bound b_j μ_j"),
+    _pos("ppf.p", FLOATS, [2.0] * 4, "p_j of the transformation (25)"),
+    _pos("ppf.mu0", FLOATS, [1.0] * 4, "μ_j0 of (18) (≥ μ_j∞)"),
+    _pos("ppf.mu_inf", FLOATS, [0.05] * 4, "μ_j∞ of (18): ε = e/μ divides by it"),
+    _p("ppf.lambda", FLOATS, [0.2] * 4, "λ_j of (18) [1/s] (≤ 1e6: the envelope reaches μ∞ within a µs)", 0.0, 1e6),
     _p("nn.enabled", BOOL, True, "use the MLNN term of (52)"),
     _p("nn.hidden", INT, 6, "N_h, hidden neurons", 1, 1000, live=False),
     _p("nn.inputs", STRS, ["cos_phi", "sin_phi", "q_r", "v", "e", "ppf_clock"],
@@ -81,21 +92,22 @@ CONTROLLER = [
     _p("arc.enabled", BOOL, True, "use the adaptive robust term (33), (36)"),
     _p("arc.gamma_alpha", FLOATS, [0.25, 0.25e-6], "Γ_α = diag(gamma_alpha) (36)", 0.0, INF),
     _p("arc.delta_alpha", FLOAT, 0.25, "δ_α (36)", 0.0, INF),
-    _p("arc.gamma_t", FLOAT, 200.0, "γ_t of the tanh robust term (32)", 1e-9, INF),
+    _pos("arc.gamma_t", FLOAT, 200.0, "γ_t of the tanh robust term (32)"),
     _p("arc.alpha0", FLOATS, [0.0, 0.0], "α_0, a priori estimate of α; also α̂(0)", 0.0, INF),
     _p("arc.projection", BOOL, False, "project α̂ onto Ω_α (36)"),
     _p("arc.alpha_max", FLOAT, 100.0, "radius of Ω_α: ‖α̂‖ ≤ alpha_max", 0.0, INF),
-    _p("limits.torque", FLOAT, 20.0, "|τ_a| ≤ this [N m] (saturation applied by the controller too)", 0.0, INF),
+    _pos("limits.torque", FLOAT, 20.0, "|τ_a| ≤ this [N m] (saturation applied by the controller too; above an "
+         "actuator's ctrlrange in the robot file it is capped there, with a warning)"),
     _p("limits.saturation", STR, "clip", "clip each actuator (the paper) or scale the whole τ_a (keeps D̂⁻¹'s "
        "direction)", choices=("clip", "scale")),
     _p("limits.anti_windup", BOOL, False, "hold ∫ε while the command saturates"),
     _p("baseline.lambda0", FLOATS, [10.0, 10.0, 0.5, 0.5], "Λ_0 of (71)", 0.0, INF),
     _p("baseline.lambda1", FLOATS, [0.1, 0.1, 0.05, 0.05], "Λ_1 of (71)", 0.0, INF),
     _p("baseline.k", FLOATS, [50.0, 50.0, 2.5, 2.5], "K of (71)", 0.0, INF),
-    _p("baseline.gamma_t", FLOAT, 1000.0, "γ_t of (71)", 1e-9, INF),
+    _pos("baseline.gamma_t", FLOAT, 1000.0, "γ_t of (71)"),
     _p("baseline.gamma_theta", FLOATS, [0.025, 0.005, 0.00005, 0.0005], "Γ_θ = diag(...) of (71)", 0.0, INF),
     _p("baseline.sigma_scale", FLOAT, 0.5, "σ = sigma_scale Γ_θ of (71)", 0.0, INF),
-    _p("state_timeout", FLOAT, 0.1, "state older than this [s, sim time] is stale: zero effort, reported", 0.0, INF),
+    _pos("state_timeout", FLOAT, 0.1, "state older than this [s, sim time] is stale: zero effort, reported"),
     _p("mode", STR, "lockstep", "lockstep: one tick per published state; realtime: a timer at rate_hz on sim time "
        "with the latest state (must match the sim's mode)", choices=("lockstep", "realtime"), live=False),
     _p("command_array", BOOL, False, "also publish each command as std_msgs/Float64MultiArray on "
@@ -114,8 +126,9 @@ SIM = [
     _p("model.description", STR, "wmm_2_0.xml", "robot file (MJCF) simulated", live=False),
     _p("q0", FLOATS, [2.0, 0.0, 0.0, -0.7853981633974483, -0.7853981633974483],
        "initial q = [x, y, φ, γ, q_r] (m, rad)", -1e6, 1e6, live=False),
-    _p("limits.torque", FLOAT, 20.0, "actuator saturation |τ| ≤ this [N m]", 0.0, INF),
-    _p("command_timeout", FLOAT, 0.05, "realtime: zero effort when the newest command is older [s]", 0.0, INF),
+    _pos("limits.torque", FLOAT, 20.0, "actuator saturation |τ| ≤ this [N m] (above an actuator's ctrlrange in "
+         "the robot file it is capped there, with a warning)"),
+    _pos("command_timeout", FLOAT, 0.05, "realtime: zero effort when the newest command is older [s]"),
     _p("disturbance.enabled", BOOL, True, "apply τ_d = A sin(f t)·1 + c sgn(v) in (3)-(4)"),
     _p("disturbance.amplitude", FLOAT, 0.25, "A [N m] of τ_d", 0.0, INF),
     _p("disturbance.frequency", FLOAT, 0.05, "f [rad/s] of τ_d", 0.0, INF),
@@ -139,7 +152,7 @@ REFERENCE = [
     _p("phase0", FLOAT, 0.0, "phase at t = 0 [rad]", -1e6, 1e6),
     _p("arm_targets", FLOATS, [0.7853981633974483, 0.7853981633974483], "θ_d [rad], desired arm joints", -10.0, 10.0),
     _p("extra_targets", FLOATS, [], "desired values of the γ¹ / φ outputs (empty = 0)", -10.0, 10.0),
-    _p("preview_s", FLOAT, 0.5, "length of the published preview window [s]", 0.0, 100.0),
+    _pos("preview_s", FLOAT, 0.5, "length of the published preview window [s]", 100.0),
     _p("preview_dt", FLOAT, 0.01, "spacing of preview samples [s]", 1e-4, 10.0),
     _p("model.description", STR, "wmm_2_0.xml", "robot file (MJCF) whose outputs (9) the reference names",
        live=False),
@@ -187,8 +200,9 @@ def coerce(spec: ParamSpec, value: Any, where: str, strict: bool = False) -> Any
             out = float(x)
         if out != out or out in (float("inf"), float("-inf")):
             raise ConfigError(f"{label}: expected a finite number, got {out}")
-        if (spec.lo is not None and out < spec.lo) or (spec.hi is not None and out > spec.hi):
-            raise ConfigError(f"{label}: expected a value in [{spec.lo}, {spec.hi}], got {out}")
+        if (spec.lo is not None and (out < spec.lo or (spec.lo_open and out == spec.lo))) or (
+                spec.hi is not None and out > spec.hi):
+            raise ConfigError(f"{label}: expected a value in {spec.range_text}, got {out}")
         return out
 
     t = spec.type

@@ -96,6 +96,16 @@ class RobotDescription:
         """Size of the controller's q = [x, y, φ, γ, q_r]: n + s + 3."""
         return 3 + self.platform.s + self.n
 
+    def torque_rating_note(self, limit: float) -> str:
+        """'' when ``limits.torque`` = ``limit`` is within every actuator's rating (its ctrlrange), else one line
+        saying which actuators are capped at their rating instead (the plant cannot exceed it)."""
+        over = [(a, r) for a, r in zip(self.actuators, self.ctrl_limit) if limit > r + 1e-12]
+        if not over:
+            return ""
+        names = ", ".join(f"{a} ({r:g} N m)" for a, r in over)
+        return (f"limits.torque = {limit:g} N m exceeds the rating in {self.path.name} of {names}: "
+                f"{'they are' if len(over) > 1 else 'it is'} capped at {'their' if len(over) > 1 else 'its'} rating")
+
     def q_names(self) -> list[str]:
         """Names of the entries of q."""
         return ["x", "y", "phi", *self.steer_joints, *self.arm_joints]

@@ -52,7 +52,9 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     elif spec.type == INT and bounded:
         d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(min(hi, 2**63 - 1)), step=0)]
     elif spec.type == FLOATS and bounded:
-        notes.append(f"every entry in [{lo}, {hi}]")
+        notes.append(f"every entry in {'(' if spec.lo_open else '['}{lo}, {hi}]")
+    if spec.lo_open and spec.type == FLOAT:
+        notes.append(f"> {lo} ({lo} excluded)")  # (a FloatingPointRange is closed: the node refuses lo itself)
     if spec.choices:
         notes.append(f"one of: {', '.join(spec.choices)}")
     if not spec.live:

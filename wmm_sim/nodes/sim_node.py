@@ -105,6 +105,9 @@ class SimNode(Node):
         self._publish_every = publish_every(plant.dt, rate)
         self._tau_max0 = np.array(plant.tau_max, dtype=float)
         self._tau_limit = np.minimum(P["limits.torque"], self._tau_max0)
+        note = desc.torque_rating_note(P["limits.torque"])
+        if note:
+            self.get_logger().warn(note)
         self._encoder = StateEncoder(desc)
         self._decoder = CommandDecoder(actuator_order(desc, P["actuators"]))
         self._jdecoder = JointCommandDecoder(list(desc.actuators))

@@ -42,9 +42,11 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 __all__ = ["Reason", "NS", "stamp_ok", "read_clock_ns", "Partner", "PendingState", "log_due", "echo_of",
-           "ECHO_WIDTH", "EndOfRun", "END_OF_RUN_STATUS", "SeqTracks"]
+           "ECHO_WIDTH", "START_SETTLE_S", "END_ACK_TIMEOUT_S", "EndOfRun", "END_OF_RUN_STATUS", "SeqTracks"]
 
 NS = 1_000_000_000
+START_SETTLE_S = 0.5  # [s, wall] a start condition (readers matched) must hold this long: DDS matching settles
+END_ACK_TIMEOUT_S = 5.0  # [s, wall] at the end, how long a writer waits for its readers' acknowledgements
 ECHO_WIDTH = 20  # digits of the echo in a command's header.frame_id (a uint64 in decimal, zero-padded)
 
 

@@ -34,7 +34,8 @@ class McapScan:
     """What the records of an MCAP file (possibly cut off) hold."""
 
     schemas: dict[int, tuple[str, str, bytes]] = field(default_factory=dict)  # id → (name, encoding, data)
-    channels: dict[int, tuple[int, str, str, dict[str, str]]] = field(default_factory=dict)  # id → (schema, topic, ..)
+    # id → (schema id, topic, message encoding, metadata)
+    channels: dict[int, tuple[int, str, str, dict[str, str]]] = field(default_factory=dict)
     messages: list[tuple[int, int, bytes]] = field(default_factory=list)  # (channel id, log time, data)
     complete: bool = False  # a footer was reached
     good_bytes: int = 0  # where the last whole record ended

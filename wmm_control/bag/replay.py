@@ -4,14 +4,21 @@ Messages are published as the serialized bytes stored in the bag (no decode). Ea
 wall time ``t0 + (t_msg − t_first) / rate`` (absolute targets: errors do not accumulate); with
 ``clock=True`` a rosgraph_msgs/Clock carrying the bag time is published before the first message of every
 new bag time (and the bag's own /clock is not replayed, so there is one clock).
+
+Nothing is lost to a subscriber that is there: :meth:`Player.wait_for_subscribers` holds the start until
+the publishers are DDS-matched (as the lockstep sim waits for the recorder), the publishers are RELIABLE
+and keep a whole pass of their topic (:func:`replay_depth`), and :meth:`Player.flush` waits for the
+acknowledgements before the process ends.
 """
 
 from __future__ import annotations
 
 import struct
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable, Iterable
 
 import numpy as np
 from rclpy.duration import Duration
@@ -22,8 +29,22 @@ from rosbags.rosbag2.errors import ReaderError
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_to_rclpy
 from wmm_control.bag.topics import CLOCK, DEFAULT_TOPICS
+from wmm_control.protocol import END_ACK_TIMEOUT_S, START_SETTLE_S
 
-__all__ = ["Player", "ReplayStats"]
+__all__ = ["Player", "ReplayStats", "replay_depth", "REPLAY_MAX_DEPTH", "LATENESS_WINDOW"]
+
+REPLAY_MAX_DEPTH = 10_000  # KEEP_LAST depth of a replay publisher at most (the recorder's reader depth)
+LATENESS_WINDOW = 1_000_000  # lateness samples kept for the summary (the newest: bounded memory with --loop)
+SLEEP_SLICE_S = 0.1  # [s, wall] longest sleep between two stop checks (a bag may have long gaps)
+WAIT_POLL_S = 0.02  # [s, wall] how often the subscriber wait looks at the matches
+
+
+def replay_depth(msgcount: int) -> int:
+    """KEEP_LAST depth of a replay publisher whose depth the bag does not know: the topic's message count in
+    the bag (at most :data:`REPLAY_MAX_DEPTH`), so that a whole pass fits in the writer's history and a
+    reliable subscriber that falls behind is not overtaken. (Discovery does not carry the history: rosbag2
+    records depth 0, "unknown"; docs/ros_interface.md has what the former depth 10 lost.)"""
+    return max(1, min(msgcount, REPLAY_MAX_DEPTH))
 
 
 @dataclass
@@ -34,17 +55,23 @@ class ReplayStats:
     bag_span_s: float = 0.0
     wall_s: float = 0.0
     rate: float = 1.0
-    late_us: list[float] = field(default_factory=list)  # publish time − target, per message [µs]
+    passes: int = 0  # complete passes through the bag
+    late_us: deque = field(default_factory=lambda: deque(maxlen=LATENESS_WINDOW))  # publish − target [µs]
 
     def summary(self) -> str:
-        """One paragraph for the terminal."""
+        """One line for the terminal."""
         n = sum(self.published.values())
         lat = np.asarray(self.late_us) if self.late_us else np.zeros(1)
         expect = self.bag_span_s / self.rate
-        return (f"published {n} messages on {len(self.published)} topics in {self.wall_s:.3f} s wall "
+        passes = f" ({self.passes} passes)" if self.passes > 1 else ""
+        return (f"published {n} messages on {len(self.published)} topics in {self.wall_s:.3f} s wall{passes} "
                 f"(bag span {self.bag_span_s:.3f} s at rate {self.rate:g} → {expect:.3f} s); "
                 f"lateness vs schedule: median {np.median(lat):.0f} µs, p99 {np.percentile(lat, 99):.0f} µs, "
                 f"max {np.max(lat):.0f} µs")
+
+
+def _never() -> bool:
+    return False
 
 
 class Player:
@@ -88,44 +115,92 @@ class Player:
         for c in conns:
             offered = c.ext.offered_qos_profiles
             spec = DEFAULT_TOPICS.get(c.topic)
-            qos = qos_to_rclpy(offered[0] if offered else spec.qos) if (offered or spec) else 10
+            recorded = offered[0] if offered else (spec.qos if spec else None)
+            depth = replay_depth(c.msgcount)
+            qos = qos_to_rclpy(recorded, default_depth=depth) if recorded is not None else depth
             self.publishers[c.id] = (c.topic, node.create_publisher(message_class(c.msgtype), c.topic, qos))
         self._clock_pub = None
         if clock:
             from rosgraph_msgs.msg import Clock
 
-            self._clock_pub = node.create_publisher(Clock, CLOCK, 10)
+            self._clock_pub = node.create_publisher(Clock, CLOCK, replay_depth(self._reader.message_count))
 
-    def wait_for_subscribers(self, timeout_s: float) -> bool:
-        """Wait until every publisher has a matched subscription (at most ``timeout_s`` wall seconds)."""
-        pubs = [p for _, p in self.publishers.values()] + ([self._clock_pub] if self._clock_pub else [])
+    def _by_topic(self) -> dict[str, list]:
+        """Every publisher of this replay by topic (/clock with ``clock``)."""
+        pubs: dict[str, list] = {}
+        for topic, pub in self.publishers.values():
+            pubs.setdefault(topic, []).append(pub)
+        if self._clock_pub is not None:
+            pubs.setdefault(CLOCK, []).append(self._clock_pub)
+        return pubs
+
+    @property
+    def topics(self) -> list[str]:
+        """The topics this replay publishes, sorted."""
+        return sorted(self._by_topic())
+
+    def unmatched(self, topics: Iterable[str] | None = None) -> list[str]:
+        """Of ``topics`` (None = all), those not ready yet: no subscription on the graph, or a publisher not
+        yet DDS-matched to every subscription the graph lists (as the sim's start condition)."""
+        pubs = self._by_topic()
+        want = self.topics if topics is None else list(topics)
+        unknown = sorted(set(want) - set(pubs))
+        if unknown:
+            raise BagError(f"--wait-for: {', '.join(unknown)} is not a topic of this replay "
+                           f"(it publishes {', '.join(sorted(pubs))})")
+        missing = []
+        for topic in want:
+            listed = self.node.count_subscribers(topic)
+            if listed == 0 or any(p.get_subscription_count() < listed for p in pubs[topic]):
+                missing.append(topic)
+        return missing
+
+    def wait_for_subscribers(self, *, topics: Iterable[str] | None = None, timeout_s: float,
+                             settle_s: float | None = None, stop: Callable[[], bool] = _never) -> list[str]:
+        """Wait until every topic of ``topics`` (None = all) has its subscribers DDS-matched and this has held
+        for ``settle_s`` (default: protocol's ``START_SETTLE_S``, as the sim's start: matching is asymmetric, the
+        subscription's side may not have matched the writer yet), at most ``timeout_s`` wall seconds or until ``stop()``.
+
+        Returns the topics still without a matched subscriber ([] = ready).
+        """
+        if settle_s is None:
+            settle_s = START_SETTLE_S
+        want = self.topics if topics is None else sorted(set(topics))
         t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end:
-            if all(p.get_subscription_count() > 0 for p in pubs):
-                return True
-            time.sleep(0.02)
-        return False
+        ready_since = None
+        missing = self.unmatched(want)
+        while not stop():
+            now = time.monotonic()
+            if missing:
+                ready_since = None
+            else:
+                ready_since = ready_since or now
+                if now - ready_since >= settle_s:
+                    return []
+            if now >= t_end:
+                return missing
+            time.sleep(WAIT_POLL_S)
+            missing = self.unmatched(want)
+        return missing
 
-    def play(self, *, loop: bool = False, stop=lambda: False) -> ReplayStats:
-        """Publish the bag (again and again with ``loop``) until done or ``stop()`` is true."""
+    def play(self, *, loop: bool = False, stop: Callable[[], bool] = _never) -> ReplayStats:
+        """Publish the bag (again and again with ``loop``) until done or ``stop()`` is true (checked before
+        every message and at least every :data:`SLEEP_SLICE_S` while waiting for the next one)."""
         stats = ReplayStats(rate=self.rate, published={t: 0 for t, _ in self.publishers.values()})
         clock_buf = bytearray(b"\x00\x01\x00\x00" + bytes(8))
         wall0 = time.perf_counter()
-        first = None
         last_clock = None
         offset = 0.0  # wall seconds of the passes already played (loop)
         while True:
-            t_last = None
+            first = t_last = None
             for conn, t_ns, data in self._reader.messages(connections=self.connections):
-                if stop():
-                    stats.wall_s = time.perf_counter() - wall0
-                    return stats
                 if first is None:
                     first = t_ns
                 target = wall0 + offset + (t_ns - first) * 1e-9 / self.rate
-                now = time.perf_counter()
-                if target - now > 2e-4:
-                    time.sleep(target - now)
+                while not stop() and target - time.perf_counter() > 2e-4:
+                    time.sleep(min(target - time.perf_counter(), SLEEP_SLICE_S))
+                if stop():
+                    break
                 if self._clock_pub is not None and t_ns != last_clock:
                     struct.pack_into("<iI", clock_buf, 4, *divmod(t_ns, 1_000_000_000))
                     self._clock_pub.publish(bytes(clock_buf))
@@ -135,19 +210,33 @@ class Player:
                 stats.late_us.append((time.perf_counter() - target) * 1e6)
                 stats.published[topic] += 1
                 t_last = t_ns
+            else:  # the pass ran to its end
+                if t_last is not None:
+                    stats.passes += 1
             if t_last is not None:
                 stats.bag_span_s = max(stats.bag_span_s, (t_last - first) * 1e-9)
-            if not loop or t_last is None:
+            if not loop or t_last is None or stop():
                 break
             offset = time.perf_counter() - wall0 + 1e-3  # the next pass starts now
-            first = None
         stats.wall_s = time.perf_counter() - wall0
         return stats
 
-    def flush(self, timeout_s: float = 2.0) -> None:
-        """Wait until reliable subscribers acknowledged what was sent (before the process exits)."""
-        for _, pub in self.publishers.values():
-            pub.wait_for_all_acked(Duration(seconds=timeout_s))
+    def flush(self, timeout_s: float | None = None) -> list[str]:
+        """Wait until the reliable subscribers acknowledged what was sent (before the process exits), at most
+        ``timeout_s`` wall seconds for all topics together (default: protocol's ``END_ACK_TIMEOUT_S``, as the
+        sim's end).
+        Returns the topics with samples still unacknowledged."""
+        if timeout_s is None:
+            timeout_s = END_ACK_TIMEOUT_S
+        t_end = time.monotonic() + timeout_s
+        pending = []
+        for topic, pubs in sorted(self._by_topic().items()):
+            for pub in pubs:
+                left = max(0.0, t_end - time.monotonic())
+                if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                    pending.append(topic)
+                    break
+        return pending
 
     def close(self) -> None:
         """Close the bag."""

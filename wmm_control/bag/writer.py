@@ -185,7 +185,8 @@ class BagWriter:
             raise BagError(f"{self.path}: the bag is closed")
         t_ns = int(t_ns)
         mcap = self._mcap
-        if mcap is not None and self._chunk_t0 is not None and self._chunk_ns and t_ns - self._chunk_t0 >= self._chunk_ns:
+        if (mcap is not None and self._chunk_t0 is not None and self._chunk_ns
+                and t_ns - self._chunk_t0 >= self._chunk_ns):
             self._close_chunk()
         try:
             self._writer.write(conn, t_ns, data)  # (rosbags closes a chunk itself at 1 MiB)

@@ -1,54 +1,113 @@
-"""`wmm replay BAG`: play a bag onto DDS with its types, offered QoS and timing (optionally /clock)."""
+"""`wmm replay BAG`: play a bag onto DDS with its types, offered QoS and timing (optionally /clock).
+
+Before the first message it waits until every topic it publishes (or those of ``--wait-for``) has its
+subscribers DDS-matched, then lets discovery settle as the sim does; after ``--wait-timeout`` it names the
+topics without a subscriber in one line and plays anyway. ``--no-wait`` starts at once. At the end it
+waits (bounded) until the subscribers acknowledged every message. SIGINT / SIGTERM stop it cleanly: no
+more messages, the acknowledgement wait, the one-line summary, exit 0; a second signal ends it at once.
+"""
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 
-__all__ = ["add_arguments", "main"]
+from wmm_control.nodes import exits
+
+__all__ = ["add_arguments", "main", "WAIT_TIMEOUT_S"]
+
+WAIT_TIMEOUT_S = 30.0  # [s, wall] default of --wait-timeout
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of `wmm replay`."""
     p.add_argument("bag", help="bag folder (with metadata.yaml)")
     p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1 = the bag's timing)")
-    p.add_argument("--loop", action="store_true", help="play again and again until Ctrl-C")
+    p.add_argument("--loop", action="store_true", help="play again and again until Ctrl-C / SIGTERM")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics (default: all)")
     p.add_argument("--clock", action="store_true",
                    help="publish /clock from bag time (instead of the bag's own /clock)")
-    p.add_argument("--delay", type=float, default=0.5, help="wall seconds to let DDS discovery settle first")
-    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
-                   help="wait up to S wall seconds until every topic has a subscriber")
+    wait = p.add_mutually_exclusive_group()
+    wait.add_argument("--wait-for", action="append", metavar="TOPIC",
+                      help="before playing, wait for a subscriber on this topic (repeatable; default: on every "
+                           "topic played)")
+    wait.add_argument("--no-wait", action="store_true", help="start at once, subscribers or not")
+    p.add_argument("--wait-timeout", type=float, default=WAIT_TIMEOUT_S, metavar="S",
+                   help=f"wait at most S wall seconds for the subscribers, then play anyway (default "
+                        f"{WAIT_TIMEOUT_S:g}; inf = no limit)")
+    p.add_argument("--wait-subscribers", type=float, dest="wait_timeout", metavar="S", help=argparse.SUPPRESS)
+    p.add_argument("--delay", type=float, default=0.0, metavar="S",
+                   help="wall seconds to wait after that, before the first message (default 0)")
 
 
 def main(args: argparse.Namespace) -> int:
-    """Play the bag; prints what was published and how close to schedule."""
-    import time
+    """Play the bag; prints what was published and how close to schedule. Exit 0, also when stopped by
+    SIGINT / SIGTERM (2: a bad bag or option, one line)."""
+    exits.install(second_ends=True)  # before the imports: a signal during them ends cleanly too
+    try:
+        return _replay(args)
+    finally:
+        exits.ignore()  # the process is ending: no signal can turn the exit into a kill now
 
+
+def _replay(args: argparse.Namespace) -> int:
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
+    from wmm_control.bag.errors import BagError
     from wmm_control.bag.replay import Player
 
+    if not args.delay >= 0:
+        raise BagError(f"--delay: expected >= 0 s, got {args.delay}")
+    if not args.wait_timeout > 0:
+        raise BagError(f"--wait-timeout: expected > 0 s (or --no-wait), got {args.wait_timeout}")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init()
-    node = rclpy.create_node("wmm_replay")
+    # rclpy's own handlers would shut the context down under publish() (RCLError): exits decides instead
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("wmm_replay", enable_rosout=False)  # no log lines of its own among the bag's
     player = None
     try:
         player = Player(node, args.bag, topics=args.topics, rate=args.rate, clock=args.clock)
-        if args.wait_subscribers > 0 and not player.wait_for_subscribers(args.wait_subscribers):
-            print(f"wmm replay: not every topic has a subscriber after {args.wait_subscribers} s: playing anyway")
-        time.sleep(max(0.0, args.delay))
-        try:
-            stats = player.play(loop=args.loop)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            print("wmm replay: interrupted")
-            return 130
-        player.flush()
-        print(stats.summary())
+        if not args.no_wait:
+            _wait(player, args)
+        if args.delay > 0:
+            _sleep(args.delay)
+        if exits.requested():
+            print(f"wmm replay: stopped by {exits.received().name} before playing: published 0 messages")
+            return 0
+        stats = player.play(loop=args.loop, stop=exits.requested)
+        pending = player.flush()
+        if pending:
+            print(f"wmm replay: not every message acknowledged on {', '.join(pending)} "
+                  "(a subscriber too slow or gone)", file=sys.stderr)
+        stopped = f"stopped by {exits.received().name}: " if exits.requested() else ""
+        print(f"wmm replay: {stopped}{stats.summary()}")
         return 0
     finally:
         if player is not None:
             player.close()
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _wait(player, args: argparse.Namespace) -> None:
+    """Hold the start until the subscribers are matched (one line while waiting, one on the timeout)."""
+    topics = args.wait_for or None
+    missing = player.unmatched(topics)
+    if missing:
+        limit = "" if args.wait_timeout == float("inf") else f" (at most {args.wait_timeout:g} s; --no-wait: start at once)"
+        print(f"wmm replay: waiting for subscribers on {', '.join(missing)}{limit}", file=sys.stderr)
+    missing = player.wait_for_subscribers(topics=topics, timeout_s=args.wait_timeout, stop=exits.requested)
+    if missing and not exits.requested():
+        print(f"wmm replay: no subscriber after {args.wait_timeout:g} s on {', '.join(missing)}: playing anyway",
+              file=sys.stderr)
+
+
+def _sleep(seconds: float) -> None:
+    """Sleep, ended early by a stop request (SIGINT / SIGTERM)."""
+    import time
+
+    end = time.monotonic() + seconds
+    while not exits.requested() and time.monotonic() < end:
+        time.sleep(min(0.05, max(end - time.monotonic(), 0.0)))

@@ -54,7 +54,8 @@ from wmm_control.nodes.messages import CommandDecoder, JointCommandDecoder, Stat
 from wmm_control.nodes.ros_params import LiveParams
 from wmm_control.nodes.spin import HotCallbackGroup, drain, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
-from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, Partner, PendingState, Reason, log_due
+from wmm_control.protocol import (END_ACK_TIMEOUT_S, END_OF_RUN_STATUS, START_SETTLE_S, EndOfRun, Partner,
+                                  PendingState, Reason, log_due)
 from wmm_control.topics import publish_every
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.plants import make_plant
@@ -67,12 +68,10 @@ DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
 REALTIME_MAX_LAG_PERIODS = 5  # realtime: a step later than this many periods resynchronises the deadline
 REALTIME_PRIORITY = 20  # realtime: SCHED_FIFO priority of the stepping thread, where the OS permits it
 REALTIME_SWITCH_INTERVAL_S = 2e-4  # realtime: the GIL hand-over interval (CPython's default 5 ms > dt)
-START_SETTLE_S = 0.5  # [s, wall] the start condition must hold this long (discovery settles: a second sim shows)
 GIVE_WAY_CHECK_S = 0.25  # [s, wall] until its first step, a sim looks this often for another /clock publisher
 COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is given up (a restarted one pairs)
 COMMAND_WINDOW = 64  # the partner's next sequence numbers a stamped command may carry (protocol.Partner)
 STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN on /diagnostics
-END_ACK_TIMEOUT_S = 5.0  # [s, wall] at the end, how long to wait for readers to acknowledge each stream
 END_ACK_STOPPED_S = 2.0  # [s, wall] the same wait when a signal stopped the run (the stack is being stopped)
 REFUSE_LINGER_S = 2.0  # [s, wall] a sim refusing to start stays (idle, ERROR) this long before it exits
 

@@ -140,3 +140,66 @@ def test_package_xml():
     assert root.findtext("export/build_type") == "ament_python"
     assert root.findtext("license") == "Apache-2.0"
     assert "rclpy" in {dep.text for dep in root.iter("exec_depend")}
+
+
+def test_colcon_build_and_run_from_the_install_prefix(tmp_path, private_domain):
+    """`colcon build` (colcon-core + colcon-ros from PyPI, ament_python) of a workspace holding these sources: the
+    install prefix has lib/wmm_control/<exe>, the ament index marker and share/wmm_control/package.xml; ament_index
+    finds the package there (as `ros2 run` does), and one executable started from that prefix imports the
+    installed code and runs (the reference node publishes its window), then exits 0 on SIGINT."""
+    import signal
+
+    colcon = Path(sys.executable).parent / "colcon"
+    assert colcon.is_file(), "colcon is pinned in requirements.txt"
+    ws = tmp_path / "ws"
+    (ws / "src").mkdir(parents=True)
+    copy_sources(ws / "src" / PACKAGE)
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+           "PYTHONDONTWRITEBYTECODE": "1"}
+    r = subprocess.run([str(colcon), "build", "--base-paths", "src"], cwd=ws, env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    prefix = ws / "install" / PACKAGE
+    assert_ament_layout(prefix)
+    site = next(prefix.glob("lib/python3*/site-packages"))
+    run_env = {**env, "AMENT_PREFIX_PATH": str(prefix), "PYTHONPATH": f"{site}{os.pathsep}{env.get('PYTHONPATH', '')}"}
+    found = subprocess.run([sys.executable, "-c", "from ament_index_python.packages import get_package_prefix as g;"
+                            f" print(g('{PACKAGE}'))"], env=run_env, cwd=ws, capture_output=True, text=True, timeout=60)
+    assert found.returncode == 0 and Path(found.stdout.strip()) == prefix, found.stderr
+    where = subprocess.run([sys.executable, "-c", "import wmm_control; print(wmm_control.__file__)"], env=run_env,
+                           cwd=ws, capture_output=True, text=True, timeout=60)
+    assert Path(where.stdout.strip()).is_relative_to(prefix), where.stdout  # the installed code, not the work tree
+    config = prefix / "share" / PACKAGE / "config" / "paper_fig5_9.yaml"
+    exe = prefix / "lib" / PACKAGE / "reference_node"  # what `ros2 run wmm_control reference_node` executes
+    proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(config)], env=run_env, cwd=ws,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from trajectory_msgs.msg import JointTrajectory
+
+        ctx = Context()
+        rclpy.init(context=ctx)
+        node = rclpy.create_node("colcon_probe", context=ctx)
+        got = []
+        node.create_subscription(JointTrajectory, "/reference", got.append,
+                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        from rclpy.executors import SingleThreadedExecutor
+
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        import time
+
+        end = time.monotonic() + 120
+        while not got and time.monotonic() < end and proc.poll() is None:
+            ex.spin_once(timeout_sec=0.1)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        assert got and got[0].joint_names, "the reference node from the install prefix published no window"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out[-2000:]

@@ -185,9 +185,10 @@ def test_internals_layout(robot):
                                                                np.array([20.0, -1.0, 2.0, 3.0]))
     msg = deserialize_message(buf, JointState)
     val = dict(zip(msg.name, msg.position))
-    assert msg.name == names and msg.header.stamp.nanosec == 7_000_000
+    assert msg.name == names + ["law_failures"] and msg.header.stamp.nanosec == 7_000_000
     assert val["y_d/x_R"] == 9.0 and val["e/arm_joint2"] == 13.0 and val["tau_cmd/wheel_right"] == 30.0
     assert val["tau/wheel_right"] == 20.0 and val["alpha/1"] == 0.8 and val["ok"] == 1.0 and val["violated"] == 2.0
+    assert val["law_failures"] == 0.0
 
 
 def test_reference_window_round_trip_and_sampling():

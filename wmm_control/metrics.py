@@ -3,7 +3,15 @@
 - ppf_violations: samples with e_j outside the open envelope (−a_j μ_j, b_j μ_j) for any j;
 - ppf_min_margin: min over t, j of min(b_j μ_j − e_j, e_j + a_j μ_j) / ((a_j + b_j) μ_j) (0.5 = centred);
 - rms_error_transient: t < 10 s; rms_error_steady / max_abs_error_steady: the last 25 % of the run;
-- saturation_fraction: fraction of steps in which at least one commanded torque exceeded its limit.
+- saturation_fraction: fraction of steps in which at least one commanded torque exceeded its limit;
+- law_failures: steps whose τ_cmd (the law's output before saturation) has a non-finite entry — the law
+  answered them with zero effort; with ``first_law_failure`` {t_s, signal} when there is one (signal: the first
+  non-finite signal of the law at that tick, :data:`~wmm_control.control.neural_ppf.LAW_SIGNALS`; "" when not
+  known, as in a bag);
+- finite: every array of the time series is finite everywhere;
+- diverged: some e_j non-finite or beyond DIVERGED_WIDTHS envelope widths, |e_j| > 10 (a_j + b_j) μ_j; or Ŵ,
+  V̂ or α̂ non-finite (‖Ŵ‖, ‖V̂‖, α̂ of the time series); or law failures in more than DIVERGED_LAW_FAILURES
+  of the steps; ``diverged_reason`` (one line) says which, when diverged.
 
 A statistic over an empty selection (a run shorter than four steps has no steady part) is NaN, never an error.
 The keys a bag adds (what the loop did: ``law_ticks``, ``zero_effort_ticks``, …) are
@@ -14,9 +22,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["compute_metrics", "TRANSIENT_S"]
+__all__ = ["compute_metrics", "TRANSIENT_S", "DIVERGED_WIDTHS", "DIVERGED_LAW_FAILURES"]
 
 TRANSIENT_S = 10.0
+DIVERGED_WIDTHS = 10.0  # diverged: some |e_j| beyond this many envelope widths (a_j + b_j) μ_j
+DIVERGED_LAW_FAILURES = 0.01  # diverged: law failures in more than this fraction of the steps
 
 
 def _rms(x: np.ndarray) -> list[float]:
@@ -29,12 +39,13 @@ def _max_abs(x: np.ndarray) -> list[float]:
 
 def compute_metrics(ts: dict, *, a, b, tau_max: float, scenario: str, controller: str, plant: str,
                     outputs: list[str], actuators: list[str], wall_s: float, extra: dict | None = None,
-                    dt: float | None = None, duration: float | None = None) -> dict:
-    """The metrics dict for time series ``ts`` (keys t, e, mu, tau, tau_cmd).
+                    dt: float | None = None, duration: float | None = None, law_failure_signal: str = "") -> dict:
+    """The metrics dict for time series ``ts`` (keys t, e, mu, tau, tau_cmd; ``finite`` covers all of them).
 
     ``dt`` (the row period [s]) and ``duration`` (the span the rows cover [s]) default to t[1] − t[0] and
     steps × dt (rows one control step apart, as `wmm run` writes them); a bag gives its own (states at the
-    sim's publishing rate, some of them missing).
+    sim's publishing rate, some of them missing). ``law_failure_signal``: the first non-finite signal of the
+    law at the first law failure, when the caller knows it.
     """
     t, e, mu, tau = ts["t"], ts["e"], ts["mu"], ts["tau"]
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -42,13 +53,17 @@ def compute_metrics(ts: dict, *, a, b, tau_max: float, scenario: str, controller
     if dt is None:
         dt = float(t[1] - t[0]) if n > 1 else 0.0
     duration = float(n * dt) if duration is None else float(duration)
-    finite = bool(all(np.all(np.isfinite(ts[k])) for k in ("e", "tau", "q", "v")))
+    finite = bool(all(np.all(np.isfinite(x)) for x in ts.values()))
     upper, lower = b * mu - e, e + a * mu
     inside = (upper > 0) & (lower > 0)
     margin = np.minimum(upper, lower) / ((a + b) * mu)
     steady = t >= t[0] + 0.75 * duration if n else t
     transient = t < t[0] + TRANSIENT_S
     tau_cmd = ts.get("tau_cmd", tau)
+    failed = ~np.all(np.isfinite(tau_cmd), axis=1) if n else np.zeros(0, dtype=bool)
+    law_failures = int(np.sum(failed))
+    first = {"t_s": float(t[np.argmax(failed)]), "signal": law_failure_signal} if law_failures else None
+    reasons = _divergence(ts, a, b, outputs, law_failures, first)
     m = {
         "scenario": scenario,
         "controller": controller,
@@ -67,9 +82,42 @@ def compute_metrics(ts: dict, *, a, b, tau_max: float, scenario: str, controller
         "max_abs_torque": np.max(np.abs(tau), axis=0).tolist() if n else [],
         "saturation_fraction": float(np.mean(np.any(np.abs(tau_cmd) > tau_max * (1 + 1e-12), axis=1))) if n else 0.0,
         "finite": finite,
+        "law_failures": law_failures,
+        "diverged": bool(reasons),
         "wall_s": float(wall_s),
         "realtime_factor": float(duration / wall_s) if wall_s > 0 else float("inf"),
     }
+    if first:
+        m["first_law_failure"] = first
+    if reasons:
+        m["diverged_reason"] = "; ".join(reasons)
     if extra:
         m.update(extra)
     return m
+
+
+def _divergence(ts: dict, a: np.ndarray, b: np.ndarray, outputs: list[str], law_failures: int,
+                first: dict | None) -> list[str]:
+    """Why the run diverged (the criteria of the module docstring), one phrase each; [] when it did not."""
+    t, e, mu = ts["t"], ts["e"], ts["mu"]
+    n, reasons = len(t), []
+    if not n:
+        return reasons
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        widths = np.abs(e) / ((a + b) * mu)  # |e_j| in envelope widths
+    bad = ~np.isfinite(widths) | (widths > DIVERGED_WIDTHS)
+    if np.any(bad):
+        k, j = np.argwhere(bad)[0]
+        reasons.append(f"e of {outputs[j]} non-finite at t = {t[k]:.3f} s" if not np.isfinite(e[k, j]) else
+                       f"|e| of {outputs[j]} beyond {DIVERGED_WIDTHS:g} envelope widths (a+b)μ from t = {t[k]:.3f} s "
+                       f"(up to {np.nanmax(widths[:, j]):.3g})")
+    for key, symbol in (("W_norm", "‖Ŵ‖"), ("V_norm", "‖V̂‖"), ("alpha", "α̂")):
+        x = ts.get(key)
+        if x is not None and not np.all(np.isfinite(x)):
+            rows = ~np.isfinite(x) if x.ndim == 1 else ~np.all(np.isfinite(x), axis=1)
+            reasons.append(f"{symbol} non-finite from t = {t[np.argmax(rows)]:.3f} s")
+    if law_failures > DIVERGED_LAW_FAILURES * n:
+        signal = f", {first['signal']} the first non-finite signal" if first["signal"] else ""
+        reasons.append(f"{law_failures} of {n} steps with a non-finite τ_cmd (law failures, zero effort; the first "
+                       f"at t = {first['t_s']:.3f} s{signal})")
+    return reasons

@@ -1,7 +1,9 @@
 """Headless closed loop: plant, reference and controller in one process through the library objects.
 
 This is the path `wmm run` takes, and the one the ROS nodes reproduce over DDS (lockstep). Per control step
-k (t_k = k dt): read the plant state, sample the reference, compute τ, step the plant, log one row.
+k (t_k = k dt): read the plant state, sample the reference, compute τ, step the plant, log one row. A step
+whose law failed (non-finite τ_cmd: zero effort) is logged as it is; the metrics count it (``law_failures``)
+and name the first non-finite signal of the first one.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from wmm_control.control import make_controller
 from wmm_control.errors import ConfigError
 from wmm_control.metrics import compute_metrics
 from wmm_control.model.robot import RobotModel, build_robot
+from wmm_control.outputs import make_dir, write_file
 from wmm_control.reference import make_trajectory
 from wmm_control.scenario import Scenario
 from wmm_sim.plants import make_plant
@@ -91,6 +94,7 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
     step, sample, plant_step = ctrl.step, traj.sample, plant.step
     wall0 = time.perf_counter()
     dt = plant.dt
+    failure = None  # the first non-finite signal of the law's first failure
     for k in range(N):
         t = k * dt
         q, v = plant.q, plant.v
@@ -103,6 +107,8 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
         TAUC_[k] = diag.tau_cmd
         WN_[k], VN_[k], AL_[k] = diag.W_norm, diag.V_norm, diag.alpha
         TAU_[k] = plant_step(tau)
+        if not diag.ok and failure is None:
+            failure = diag.failure
         if bar is not None and k % 500 == 0:
             bar.update(min(500, N - k))
     wall = time.perf_counter() - wall0
@@ -113,17 +119,18 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
     metrics = compute_metrics(ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=float(np.min(plant.tau_max)),
                               scenario=exp.scenario.name, controller=ctrl.name, plant=plant.name,
                               outputs=exp.nominal.outputs.output_names, actuators=list(exp.nominal.desc.actuators),
-                              wall_s=wall, extra=extra)
+                              wall_s=wall, extra=extra, law_failure_signal=failure or "")
     return ts, metrics
 
 
 def save(out: Path, ts: dict, metrics: dict) -> None:
-    """DIR/metrics.json and DIR/timeseries.npz."""
+    """DIR/metrics.json and DIR/timeseries.npz, each through a temporary file (a symlink in their place is
+    replaced, never written through). OutputError when they cannot be written."""
     import json
 
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    np.savez(out / "timeseries.npz", **ts)
+    make_dir(out)
+    write_file(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_file(out / "timeseries.npz", lambda f: np.savez(f, **ts))
 
 
 def _progress(total: int, enabled: bool | None):

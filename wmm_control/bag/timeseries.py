@@ -110,6 +110,10 @@ def build_timeseries(run, st: Streams) -> None:
         "complete": end_ns is None or sim_time_ns >= end_ns,
     }
     _loop_notes(run, st, al, state_ns, tick_ns)
+    failures = float(tick_vals[-1, col["law_failures"]]) if "law_failures" in col else 0.0  # the controller's count
+    if math.isfinite(failures) and failures > 0:  # (bags recorded before the counter do not carry it)
+        run.notes.append(f"{INTERNALS}: the controller counted {failures:.0f} law failures (ticks with a non-finite "
+                         "τ_cmd, answered with zero effort) by its last tick of the run")
 
     rows = al.tick >= 0  # from the state of the first law tick on
     row_ns, tick, held, command = state_ns[rows], al.tick[rows], al.held[rows], al.command[rows]

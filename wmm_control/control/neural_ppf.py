@@ -16,6 +16,10 @@ Per step:
 
 The paper's (32) writes the PID on e; (44) and (52) need it on ε: we implement (52) (README).
 
+A step whose τ_a came out non-finite returns zero effort with ``ok = False`` and does not advance the adaptive
+state; :attr:`Diagnostics.failure` then names the first signal of the law, in the order (52) computes them
+(:data:`LAW_SIGNALS`), that is non-finite: the inputs, the PPF's ε, Ŵ, Ŵᵀσ, h, α̂, …, or τ_a itself.
+
 Speed: steps 1-6 are one compiled kernel, :func:`wmm_control.control.kernels.law52`, on arrays preallocated
 by :meth:`NeuralPPFController.configure`; the model's terms come from :mod:`wmm_control.model` (compiled for
 s = 0). The adaptive state's arrays are advanced in place: keep ``state.copy()``, not ``state``, as a snapshot.
@@ -37,7 +41,19 @@ from wmm_control.errors import ConfigError
 from wmm_control.model.robot import RobotModel
 from wmm_control.params import vector
 
-__all__ = ["NeuralPPFController", "AdaptiveState", "Diagnostics", "NU"]
+__all__ = ["NeuralPPFController", "AdaptiveState", "Diagnostics", "NU", "LAW_SIGNALS"]
+
+#: The law's signals in the order a step computes them: name → the paper's symbol (and equation). A failed
+#: step's :attr:`Diagnostics.failure` is the first of them that is non-finite.
+LAW_SIGNALS = {
+    "q": "q", "v": "v", "y_d": "y_d, ẏ_d, ÿ_d", "y": "y = h(q) (9)", "J": "J (11)", "Jdot_v": "J̇v (12)",
+    "n_a": "Ĉ_a v (3)", "D_a": "D̂_a (3)", "M_a": "M̂_a (5)", "B_a": "B̂_a (5)", "e": "e", "e_dot": "ė",
+    "mu": "μ (18)", "eps": "ε (25)", "eps_dot": "ε̇ (22)", "R_T": "R_T (23)", "R_T_dot": "Ṙ_T", "Phi": "Φ (24)",
+    "Phi_dot": "Φ̇", "int_eps": "∫ε", "Z": "Z (47)", "u_pid": "u_PID (52)", "x_w": "x_w (37)",
+    "V_hat": "V̂ (35)", "W_hat": "Ŵ (34)", "nn_out": "Ŵᵀσ(V̂ᵀx_w) (16)", "h": "h (52)", "kn_h_Z": "k_n h Z (52)",
+    "alpha_hat": "α̂ (36)", "arc": "Yα̂ Tanh(νYα̂Z/γ_t) (32)", "u": "u (52)", "tau_l": "τ_ℓ (52)",
+    "tau_a": "τ_a = D̂⁻¹τ_ℓ (26)",
+}
 
 @dataclass
 class AdaptiveState:
@@ -71,6 +87,7 @@ class Diagnostics:
     tau_cmd: np.ndarray  # before saturation
     violated: np.ndarray
     ok: bool = True  # False: non-finite intermediate, safe (zero) output was returned
+    failure: str = ""  # not ok: the first non-finite signal (a key of LAW_SIGNALS; "" when not traced)
     extra: dict = field(default_factory=dict)
 
 
@@ -173,7 +190,39 @@ class NeuralPPFController:
         b = out.copy()  # one fresh block per step; the diagnostics are views of it (layout K.OUT_BLOCKS)
         s_y, s_e, s_mu, s_eps, s_z, s_cmd, s_tau, s_viol = self._blocks
         k = 8 * p  # then α̂ (2), ‖Ŵ‖, ‖V̂‖, ok
+        ok = bool(b[k + 4])
+        failure = "" if ok else self._first_nonfinite(q, v, (y_d, yd_dot, yd_ddot), (Jdv, n_a, D_a, M_a, B_a))
         diag = Diagnostics(y=b[s_y], e=b[s_e], mu=b[s_mu], eps=b[s_eps], z=b[s_z], W_norm=float(b[k + 2]),
                            V_norm=float(b[k + 3]), alpha=b[k:k + 2], tau_cmd=b[s_cmd], violated=b[s_viol] != 0.0,
-                           ok=bool(b[k + 4]))
+                           ok=ok, failure=failure)
         return b[s_tau], diag
+
+    def _first_nonfinite(self, q, v, ref: tuple, model: tuple) -> str:
+        """The first key of :data:`LAW_SIGNALS` whose value in the step just computed is non-finite (only after a
+        failed step: the kernel then left its scratch arrays and the adaptive state as the step used them)."""
+        st, S, w, g, F = self.state, self._S, self._work, self._gains, self._flags
+        nominal, P = bool(F[K.F_NOMINAL]), self.params
+        with np.errstate(all="ignore"):
+            eps, eps_dot = S[K.EPS], S[K.EPS_DOT]
+            u_pid = g[K.KP] * eps + g[K.KI] * st.int_eps + g[K.KD] * eps_dot  # (52)
+            signals = [("q", q), ("v", v), ("y_d", np.concatenate(ref)), ("y", self._y), ("J", self._J)]
+            signals += list(zip(("Jdot_v", "n_a", "D_a"), model[:3])) if nominal else []
+            signals += [("M_a", model[3]), ("B_a", model[4]), ("e", w[K.W_E]), ("e_dot", w[K.W_EDOT]),
+                        ("mu", S[K.MU]), ("eps", eps), ("eps_dot", eps_dot), ("R_T", S[K.R_T])]
+            signals += [("R_T_dot", S[K.R_T_DOT]), ("Phi", S[K.PHI]), ("Phi_dot", S[K.PHI_DOT])] if nominal else []
+            signals += [("int_eps", st.int_eps), ("Z", w[K.W_Z]), ("u_pid", u_pid)]
+            Z = w[K.W_Z]
+            if F[K.F_NN]:
+                N_h = st.V.shape[1]
+                s_hat, sig, dsig, nn_out = np.empty(N_h), np.empty(N_h + 1), np.empty(N_h), np.empty(self.p)
+                h = K.mlnn_forward(self._x_w, st.W, st.V, s_hat, sig, dsig, nn_out)  # as the step did
+                signals += [("x_w", self._x_w), ("V_hat", st.V), ("W_hat", st.W), ("nn_out", nn_out), ("h", h),
+                            ("kn_h_Z", float(P["nn.kn"]) * h * Z)]
+            if F[K.F_ARC]:
+                Ya = float(np.max(np.abs(S[K.R_T]))) * st.alpha[0] + st.alpha[1]  # Y α̂, Y = [‖R_T‖, 1] (33)
+                signals += [("alpha_hat", st.alpha), ("arc", Ya * np.tanh(NU * Ya * Z / float(P["arc.gamma_t"])))]
+            signals += [("u", w[K.W_U]), ("tau_l", w[K.W_TAUL])]
+            for name, value in signals:
+                if not np.all(np.isfinite(value)):
+                    return name
+        return "tau_a"

@@ -20,6 +20,10 @@ wmm_controller/internals (one per tick) and /diagnostics (about 1 Hz). The rules
   counted and reported (WARN above 1 %, ERROR above 10 % of the ticks of a report).
 - A window that does not cover the current time never replaces one that does (``reference_not_covering``).
 - Sim time going backwards to 0 (the sim was reset) resets the adaptive state.
+- A tick whose law output τ_cmd is non-finite (a law failure: the law answers zero effort and does not advance
+  its state) is counted (``law_failures`` on /diagnostics, ERROR while they occur, and in every internals
+  message) and logged rate-limited with the first non-finite signal of the law
+  (:data:`~wmm_control.control.neural_ppf.LAW_SIGNALS`).
 - ``ros2 param set``: the complete new parameter set is validated first (types and ranges, then the law's
   own ``configure`` on a copy of the controller: lengths, signs, SPR (48); then (17) for the current
   error with the new envelope) and refused with the reason, or accepted and applied at the next tick.
@@ -42,6 +46,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from wmm_control.control import make_controller
+from wmm_control.control.neural_ppf import LAW_SIGNALS
 from wmm_control.errors import ConfigError, WmmError
 from wmm_control.model.robot import build_robot
 from wmm_control.nodes import qos
@@ -112,6 +117,9 @@ class ControllerNode(Node):
         self._e_last: np.ndarray | None = None
         self._t_last = 0.0
         self.ticks = 0
+        self.law_failures = 0  # ticks whose τ_cmd came out non-finite (since start)
+        self._law_failures0 = 0  # ... at the last report
+        self._law_failure_signal = ""  # the first non-finite signal of the latest one
         self.stale = False
         self.behind = 0  # realtime: ticks on a state more than BEHIND_PERIODS old (since start)
         self.lag_max_ns = 0  # realtime: the largest such lag in the current report window
@@ -379,17 +387,29 @@ class ControllerNode(Node):
             self._answer(t_ns, None)
             self._stats.stop()
             return
+        if not diag.ok:
+            self._law_failure(t_ns, diag)
         if not np.all(np.isfinite(tau)):
             self._reject(Reason.LAW_NONFINITE)
             tau = None
         self._answer(t_ns, tau)
         if tau is not None:
-            self._int_pub.publish(self._internals.encode(t_ns, ref[0], diag, tau))
+            self._int_pub.publish(self._internals.encode(t_ns, ref[0], diag, tau, law_failures=self.law_failures))
         if self.ticks == 0 and np.any(diag.violated):
             self.get_logger().error("the initial error violates (17): the prescribed performance cannot hold")
         self.ticks += 1
         self._e_last, self._t_last, self._last_tick_ns = diag.e.copy(), t_ns * 1e-9, t_ns
         self._stats.stop()
+
+    def _law_failure(self, t_ns: int, diag) -> None:
+        """The law's τ_cmd came out non-finite (it answered zero effort): counted, logged rate-limited."""
+        self.law_failures += 1
+        n, signal = self.law_failures, diag.failure
+        self._law_failure_signal = signal
+        if log_due(n):  # 1st, 2nd, 4th, ... occurrence
+            first = f"{LAW_SIGNALS[signal]} [{signal}]" if signal in LAW_SIGNALS else "not traced by this law"
+            self.get_logger().error(f"law failure at t = {t_ns * 1e-9:.6f} s: non-finite τ_cmd (first non-finite "
+                                    f"signal: {first}); zero effort ({n} so far)")
 
     def _answer(self, t_ns: int, tau: np.ndarray | None) -> None:
         """Publish the command answering the state of t_ns (None = zero effort), echoing its sequence number."""
@@ -421,12 +441,18 @@ class ControllerNode(Node):
                   ("stale", str(stale)), ("waiting_for_reference", str(self._pending_ns is not None)),
                   ("window_end_s", f"{self.window.end_ns * 1e-9:.6f}" if self.window else "none"),
                   ("sim_pairings", str(self._js_partner.pairings)), ("clock_error", self.clock_error),
+                  ("law_failures", str(self.law_failures)), ("law_failure_signal", self._law_failure_signal),
                   *self._lag_report(), *self._stats.report(), *self.rejected.items_as("rejected"),
                   *self.events.items_as("events")]
         behind = self._behind_fraction
+        failures, self._law_failures0 = self.law_failures - self._law_failures0, self.law_failures
         level, message = DiagnosticStatus.OK, "running"
         if self.clock_error:
             level, message = DiagnosticStatus.ERROR, self.clock_error
+        elif failures:
+            level, message = DiagnosticStatus.ERROR, (f"law failures: {failures} ticks with a non-finite τ_cmd since "
+                                                      f"the last report (zero effort; first non-finite signal "
+                                                      f"{self._law_failure_signal or '?'})")
         elif self._pending_ns is not None:
             level, message = DiagnosticStatus.WARN, "waiting for /reference"
         elif stale:

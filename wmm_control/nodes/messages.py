@@ -16,7 +16,8 @@ Layouts (standard messages only):
   position and velocity empty.
 - commands (std_msgs/Float64MultiArray): layout.dim[0] = ("actuators", p, p), data = τ_a in the order of
   the parameter ``actuators`` (realtime input of the sim; optional output of the controller).
-- internals (sensor_msgs/JointState): name[i] = signal, position[i] = value (see :data:`internal_names`).
+- internals (sensor_msgs/JointState): name[i] = signal, position[i] = value (see :func:`internal_names`), then
+  the controller's counters (:data:`INTERNAL_COUNTERS`; bags recorded before them lack them).
 - /reference (trajectory_msgs/JointTrajectory): joint_names = output names; header.stamp = window start;
   points carry positions / velocities / accelerations = y_d, ẏ_d, ÿ_d and time_from_start.
 
@@ -43,7 +44,7 @@ from wmm_control.protocol import ECHO_WIDTH, Reason, echo_of, stamp_ok
 
 __all__ = ["NS", "stamp_ns", "set_stamp", "joint_names", "actuator_order", "StateEncoder", "StateDecoder",
            "CommandEncoder", "CommandDecoder", "JointCommandEncoder", "JointCommandDecoder", "InternalsEncoder",
-           "internal_names", "reference_message", "read_reference"]
+           "internal_names", "INTERNAL_COUNTERS", "reference_message", "read_reference"]
 
 NS = 1_000_000_000
 _TWO_PI = 2.0 * math.pi
@@ -332,8 +333,14 @@ class JointCommandDecoder:
         return None
 
 
+#: The controller's counters at the end of every internals message, after the signals of one tick
+#: (:func:`internal_names`): law_failures = its ticks since start whose τ_cmd came out non-finite.
+INTERNAL_COUNTERS = ("law_failures",)
+
+
 def internal_names(outputs: list[str], actuators: list[str], n_alpha: int) -> list[str]:
-    """Signal names of /wmm_controller/internals, in message order."""
+    """Signal names of one law tick in /wmm_controller/internals, in message order (the message then carries
+    :data:`INTERNAL_COUNTERS`)."""
     names = []
     for sig in ("y", "y_d", "e", "mu", "eps", "z"):
         names += [f"{sig}/{o}" for o in outputs]
@@ -347,12 +354,13 @@ class InternalsEncoder:
 
     def __init__(self, outputs: list[str], actuators: list[str], n_alpha: int, order: np.ndarray):
         self.p, self.n_alpha, self.order = len(outputs), n_alpha, order
-        self.names = internal_names(outputs, actuators, n_alpha)
+        self.names = internal_names(outputs, actuators, n_alpha) + list(INTERNAL_COUNTERS)
+        self._ok = 8 * self.p + 2 + n_alpha  # index of "ok"; then "violated", then the counters
         self._writer = JointStateWriter(self.names, (len(self.names), 0, 0))
         self.values = self._writer.position
 
-    def encode(self, t_ns: int, y_d: np.ndarray, diag, tau: np.ndarray) -> bytes:
-        """Fill from the controller's Diagnostics; tau_cmd and tau in the command's actuator order."""
+    def encode(self, t_ns: int, y_d: np.ndarray, diag, tau: np.ndarray, *, law_failures: int = 0) -> bytes:
+        """Fill from the controller's Diagnostics and counters; tau_cmd and tau in the command's actuator order."""
         p, val, o = self.p, self.values, self.order
         self._writer.set_stamp(t_ns)
         val[0:p], val[p:2 * p], val[2 * p:3 * p] = diag.y, y_d, diag.e
@@ -361,8 +369,10 @@ class InternalsEncoder:
         i = 8 * p
         val[i], val[i + 1] = diag.W_norm, diag.V_norm
         val[i + 2:i + 2 + self.n_alpha] = diag.alpha
-        val[-2] = 1.0 if diag.ok else 0.0
-        val[-1] = float(np.count_nonzero(diag.violated))
+        k = self._ok
+        val[k] = 1.0 if diag.ok else 0.0
+        val[k + 1] = float(np.count_nonzero(diag.violated))
+        val[k + 2] = float(law_failures)
         return bytes(self._writer.data)
 
 

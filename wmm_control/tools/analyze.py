@@ -3,14 +3,21 @@ with ``--compare BAG2``, Fig. 10. BAG may also be the DIR (or timeseries.npz) of
 
 Exit codes: 0 = analysed; 1 = analysed (metrics.json and figures written) but the bag's run is incomplete —
 its sim did not reach the scenario's duration (a locked-out or stopped run; one line on stderr says how far it
-got); 2 = BAG cannot be read (one line on stderr; nothing written, no output folder created).
+got); 2 = BAG cannot be read, or --out cannot be written (one line on stderr; nothing written, no output folder
+created; --out is checked before BAG is read); 3 = analysed and written, but the run diverged (metrics.json
+``diverged``; one line on stderr says why; before an incomplete run's line when both).
+
+The results are written into a fresh folder first and then moved into DIR (:func:`wmm_control.outputs.staged`):
+a symlink named like one of them is replaced, never written through.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
+
+from wmm_control.outputs import check_out_dir, staged
+from wmm_control.tools.run import DIVERGED_EXIT, diverged_line
 
 __all__ = ["add_arguments", "main"]
 
@@ -27,18 +34,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Analyse; print the summary table and where the files are; 1 (with the reason) for an incomplete run."""
+    """Analyse; print the summary table and where the files are; 1 (with the reason) for an incomplete run, 3
+    for a diverged one."""
     from wmm_control.bag.analysis import analyze
     from wmm_control.bag.summary import summary_table
 
-    run, paths = analyze(args.bag, args.out, compare=args.compare, config=args.config, overrides=args.set,
-                         figures=not args.no_figures)
+    out = check_out_dir(args.out, files=("metrics.json", "metrics_compare.json"), dirs=("figures",))
+    with staged(out) as tmp:
+        run, paths = analyze(args.bag, tmp, compare=args.compare, config=args.config, overrides=args.set,
+                             figures=not args.no_figures)
     print(summary_table(run.metrics))
     for note in run.notes:
         print(f"note: {note}")
-    out = Path(args.out)
     print(f"wrote {out / 'metrics.json'}" + (f" and {len(paths)} figures in {out / 'figures'}" if paths else ""))
+    status = 0
+    if run.metrics.get("diverged"):
+        print(diverged_line("analyze", run.metrics, out / "metrics.json"), file=sys.stderr)
+        status = DIVERGED_EXIT
     if run.problem:
         print(f"wmm analyze: {run.problem}; metrics.json written ({out / 'metrics.json'})", file=sys.stderr)
-        return 1
-    return 0
+        status = status or 1
+    return status

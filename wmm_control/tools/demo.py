@@ -20,6 +20,8 @@ from pathlib import Path
 
 import yaml
 
+from wmm_control.errors import ConfigError
+from wmm_control.outputs import check_out_dir, make_dir, staged, write_file
 from wmm_control.scenario import nest
 from wmm_control.tools import scenario_overrides
 from wmm_control.tools.stack import START_ORDER, NodeProcess, child_environment, executable, stop_all
@@ -27,6 +29,8 @@ from wmm_control.tools.stack import START_ORDER, NodeProcess, child_environment,
 __all__ = ["add_arguments", "main", "DEFAULT_CONFIG"]
 
 DEFAULT_CONFIG = "config/paper_fig5_9.yaml"
+OUT_FILES = ("params.yaml", "metrics.json")  # what the demo writes in DIR (besides bag/, which must not exist)
+OUT_DIRS = ("figures", "logs")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -56,15 +60,16 @@ def _params_file(scn, out: Path, bag: Path) -> Path:
     doc["wmm_recorder"] = {"ros__parameters": {"output": str(bag), "scenario": scn.name,
                                                "scenario_file": str(out / "params.yaml")}}
     path = out / "params.yaml"
-    path.write_text(f"# wmm demo: the scenario {scn.name} as run (from {scn.path})\n"
-                    + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+    write_file(path, f"# wmm demo: the scenario {scn.name} as run (from {scn.path})\n"
+               + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
     return path
 
 
 def _out_dir(args, scn) -> Path:
+    """--out (checked: a folder to write in, no bag in it yet), or a new folder under bags/."""
     if args.out:
-        out = Path(args.out)
-        if (out / "bag").exists():
+        out = check_out_dir(args.out, files=OUT_FILES, dirs=OUT_DIRS)
+        if (out / "bag").exists() or (out / "bag").is_symlink():
             from wmm_control.bag.errors import BagError
 
             raise BagError(f"{out / 'bag'} exists already: a bag is never overwritten (choose another --out)")
@@ -76,7 +81,7 @@ def _out_dir(args, scn) -> Path:
     while out.exists():
         i += 1
         out = base.with_name(f"{base.name}_{i}")
-    return out
+    return check_out_dir(out)
 
 
 class _Progress:
@@ -160,17 +165,16 @@ def main(args: argparse.Namespace) -> int:
 
     overrides = scenario_overrides(args)
     if args.duration is not None:
+        if not args.duration > 0:
+            raise ConfigError(f"--duration: expected a number of simulated seconds > 0, got {args.duration:g}")
         overrides.append(f"sim.duration={float(args.duration)}")
     scn = load_scenario(args.config, overrides)
     if not scn.sim["duration"] > 0:
-        from wmm_control.errors import ConfigError
-
         raise ConfigError("wmm demo: the run needs a duration > 0 s (--duration S)")
     exp = build_experiment(scn)  # every check `wmm run` makes, before any process starts
     duration, steps = float(scn.sim["duration"]), exp.steps
     del exp
-    out = _out_dir(args, scn)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_dir(_out_dir(args, scn))
     bag = out / "bag"
     params = _params_file(scn, out, bag)
     env = child_environment()
@@ -207,7 +211,9 @@ def main(args: argparse.Namespace) -> int:
         if (bag / "metadata.yaml").is_file():
             print(f"wmm demo: the bag is valid: {bag} (wmm analyze {bag} --out DIR)")
         return 130 if interrupted else 1
-    run, figures = analyze(bag, out, figures=not args.no_figures)
+    with staged(out) as tmp:  # metrics.json, figures/: moved into out, never written through a symlink
+        run, figures = analyze(bag, tmp, figures=not args.no_figures)
+    figures = [out / p.relative_to(tmp) for p in figures]
     print(summary_table(run.metrics))
     ok = _report(run, out, bag, figures, wall, duration, steps)
     if args.check_headless:

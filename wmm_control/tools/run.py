@@ -1,16 +1,24 @@
-"""`wmm run`: the headless closed loop of one scenario → DIR/metrics.json and DIR/timeseries.npz."""
+"""`wmm run`: the headless closed loop of one scenario → DIR/metrics.json and DIR/timeseries.npz.
+
+Exit codes: 0 = run and written; 2 = the scenario or --out is unusable (one line on stderr, checked before the
+run: nothing runs, nothing is written); 3 = run and written, but the run diverged (metrics.json ``diverged``;
+one line on stderr says why).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
+import sys
 
+from wmm_control.outputs import check_out_dir
 from wmm_control.runner import build_experiment, run, save
 from wmm_control.scenario import load_scenario
 from wmm_control.tools import scenario_overrides
 
-__all__ = ["add_arguments", "main"]
+__all__ = ["add_arguments", "main", "DIVERGED_EXIT"]
+
+DIVERGED_EXIT = 3  # the exit code of `wmm run` and `wmm analyze` for a diverged run
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -26,16 +34,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="progress bar (default: when stderr is a terminal)")
 
 
+def diverged_line(command: str, metrics: dict, metrics_path) -> str:
+    """The one stderr line of a diverged run."""
+    why = metrics.get("diverged_reason", "?")
+    return f"wmm {command}: the run diverged: {why}; metrics.json written ({metrics_path})"
+
+
 def main(args: argparse.Namespace) -> int:
-    """Run and write the results; prints the metrics summary."""
+    """Run and write the results; prints the metrics summary; 3 (with the reason) for a diverged run."""
+    out = check_out_dir(args.out, files=("metrics.json", "timeseries.npz"))
     overrides = scenario_overrides(args)
     scn = load_scenario(args.config, overrides)
     exp = build_experiment(scn, duration=args.duration)
     ts, metrics = run(exp, progress=args.progress)
-    out = Path(args.out)
     save(out, ts, metrics)
     print(json.dumps({k: metrics[k] for k in ("ppf_violations", "ppf_min_margin", "rms_error_steady",
-                                              "max_abs_error_steady", "max_abs_torque", "finite",
-                                              "realtime_factor")}, indent=None))
+                                              "max_abs_error_steady", "max_abs_torque", "finite", "law_failures",
+                                              "diverged", "realtime_factor")}, indent=None))
     print(f"wrote {out / 'metrics.json'} and {out / 'timeseries.npz'}")
+    if metrics["diverged"]:
+        print(diverged_line("run", metrics, out / "metrics.json"), file=sys.stderr)
+        return DIVERGED_EXIT
     return 0

@@ -142,6 +142,9 @@ SIM = [
        "t = 0 (false: start at once, e.g. to drive the sim by hand on wmm_controller/commands)", live=False),
     _p("reoffer_period", FLOAT, 0.5, "lockstep: publish the pending state again after this long without its "
        "answer [s, wall] (a restarted controller picks the run up)", 0.01, 60.0, live=False),
+    _p("viz_rate_hz", FLOAT, 10.0, "markers of the robot, its reference path and end-effector trail on "
+       "wmm_sim/markers for RViz2 / Foxglove [Hz] (lockstep: every N-th state of sim time; realtime: wall time); "
+       "0 = off", 0.0, 1000.0, live=False),
 ]
 
 REFERENCE = [

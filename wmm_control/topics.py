@@ -6,7 +6,7 @@ keeps only ``depth`` unacknowledged samples, so the recorded streams are publish
 """
 
 __all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
-           "RECORDED_DEPTH", "publish_every"]
+           "MARKERS", "RECORDED_DEPTH", "publish_every"]
 
 CLOCK = "/clock"
 JOINT_STATES = "/joint_states"
@@ -16,6 +16,7 @@ COMMANDS = "/wmm_controller/commands"  # Float64MultiArray: realtime input of th
 JOINT_COMMANDS = "/wmm_controller/joint_commands"  # stamped JointState: the controller's command (protocol v2)
 INTERNALS = "/wmm_controller/internals"
 DIAGNOSTICS = "/diagnostics"
+MARKERS = "/wmm_sim/markers"  # visualization_msgs/MarkerArray: the robot, its reference path, the end-effector trail
 RECORDED_DEPTH = 1000
 
 

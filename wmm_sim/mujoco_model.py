@@ -21,6 +21,8 @@ the no-slip least-squares projection onto the type's basis A(γ) = [Q(γ); bᵀ(
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,6 +117,20 @@ class MujocoIndex:
     act_v: tuple[int, ...]
     wheel_center: np.ndarray
     chassis_body: int
+
+    def write_pose(self, data, q: np.ndarray, *, z: float, tilt: np.ndarray, wheel_angles=None) -> None:
+        """qpos at the controller's q = [x, y, φ, γ, q_r]: P_o = (x, y, z), orientation yaw(φ) ⊗ tilt, γ, q_r; the
+        wheel spin angles given (default 0)."""
+        import mujoco
+
+        fq, s = self.free_q, len(self.steer_q)
+        data.qpos[fq:fq + 3] = (q[0], q[1], z)
+        quat = np.empty(4)
+        mujoco.mju_mulQuat(quat, np.array([math.cos(q[2] / 2), 0.0, 0.0, math.sin(q[2] / 2)]), tilt)
+        data.qpos[fq + 3:fq + 7] = quat
+        data.qpos[list(self.steer_q)] = q[3:3 + s]
+        data.qpos[list(self.arm_q)] = q[3 + s:]
+        data.qpos[list(self.wheel_q)] = 0.0 if wheel_angles is None else wheel_angles
 
     @classmethod
     def build(cls, model, desc: RobotDescription) -> "MujocoIndex":

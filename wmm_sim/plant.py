@@ -182,14 +182,7 @@ class MujocoPlant:
 
     def _write_pose(self, q: np.ndarray, *, z: float, tilt: np.ndarray) -> None:
         """qpos at the controller's q: P_o = (x, y, z), orientation yaw(φ) ⊗ tilt, γ, q_r, wheels = 0."""
-        data, fq, s = self.data, self._fq, self._s
-        data.qpos[fq:fq + 3] = (q[0], q[1], z)
-        quat = np.empty(4)
-        self._mj.mju_mulQuat(quat, np.array([math.cos(q[2] / 2), 0.0, 0.0, math.sin(q[2] / 2)]), tilt)
-        data.qpos[fq + 3:fq + 7] = quat
-        data.qpos[self._steer_q] = q[3:3 + s]
-        data.qpos[self._arm_q] = q[3 + s:]
-        data.qpos[self._wheel_q] = 0.0
+        self.index.write_pose(self.data, q, z=z, tilt=tilt)
 
     def reset(self, *, q: np.ndarray | None = None, v: np.ndarray | None = None) -> None:
         """Back to the settled start at t = 0 (bitwise the same state every time; MuJoCo warnings cleared).

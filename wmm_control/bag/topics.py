@@ -15,8 +15,8 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 
 from wmm_control.protocol import Reason, read_clock_ns, stamp_ok
 
-from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM,
-                                RECORDED_DEPTH, REFERENCE)
+from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, MARKERS,
+                                ODOM, RECORDED_DEPTH, REFERENCE)
 
 __all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "CLOCK", "JOINT_STATES", "ODOM",
            "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS", "contract_qos", "clock_ns",
@@ -64,6 +64,7 @@ DEFAULT_TOPICS: dict[str, TopicSpec] = {
     **STACK_TOPICS,
     "/parameter_events": TopicSpec("/parameter_events", "rcl_interfaces/msg/ParameterEvent", depth=1000),
     "/rosout": TopicSpec("/rosout", "rcl_interfaces/msg/Log", depth=1000),
+    MARKERS: TopicSpec(MARKERS, "visualization_msgs/msg/MarkerArray", depth=100),  # the robot, for Foxglove
 }
 
 # The streams of the closed loop: the recorder is "ready" when it is matched to a publisher on each.

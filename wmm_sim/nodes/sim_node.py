@@ -127,6 +127,12 @@ class SimNode(Node):
         self._js_pub = self.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
         self._odom_pub = self.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+        self._markers = None  # visualization_msgs/MarkerArray of the robot (wmm_sim.nodes.markers), viz_rate_hz > 0
+        if P["viz_rate_hz"] > 0:
+            from wmm_sim.nodes.markers import SimMarkers
+
+            self._markers = SimMarkers(self, desc, rate_hz=P["viz_rate_hz"], dt=plant.dt,
+                                       state=self._viz_state if self.mode == "realtime" else None)
         self._cmd_group = HotCallbackGroup()
         self._jcmd_sub = self.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_joint_command,
                                                   qos.COMMAND_READER_QOS, raw=True, callback_group=self._cmd_group)
@@ -290,6 +296,14 @@ class SimNode(Node):
             rates = plant.robot.dynamics.wheel_rates(plant.q, plant.v)
         js, odom = self._encoder.encode(t_ns, plant.q, plant.v, plant.wheel_angles, rates, self._tau_applied)
         self._offer(t_ns, js, odom)
+        if self._markers is not None and self.mode == "lockstep":  # while the controller computes its answer
+            self._markers.on_state(self.k, t_ns, plant.q, plant.wheel_angles)
+
+    def _viz_state(self):
+        """Realtime markers: (t_ns, q, wheel angles) of the plant now, copied under the stepping lock."""
+        with self._lock:
+            plant = self.plant
+            return self.k * self.dt_ns, np.array(plant.q), np.array(plant.wheel_angles)
 
     def _offer(self, t_ns: int, js: bytes, odom: bytes) -> None:
         """Publish the state of t_ns and wait for its answer (lockstep; realtime: the state of t = 0)."""

@@ -32,7 +32,7 @@ PACKAGE_NAME = "wmm_control"
 # The executables `ros2 run wmm_control <exe>` can start; scripts/<exe> calls the same main().
 # Each goes through wmm_control.nodes.entry, which installs the exit handlers before the heavy imports.
 NODE_ENTRY_POINTS = {exe: f"wmm_control.nodes.entry:{exe}"
-                     for exe in ("sim_node", "controller_node", "reference_node", "recorder_node")}
+                     for exe in ("sim_node", "controller_node", "reference_node", "recorder_node", "stack_node")}
 
 
 def files(pattern):

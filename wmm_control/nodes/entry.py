@@ -1,4 +1,4 @@
-"""Entry points of the four node executables (console scripts and ``lib/wmm_control/<exe>`` alike).
+"""Entry points of the node executables (console scripts and ``lib/wmm_control/<exe>`` alike).
 
 Each installs the exit handlers (:mod:`wmm_control.nodes.exits`) first and imports its node module only
 then, so that a SIGINT or SIGTERM during the seconds of imports (numpy, Pinocchio, MuJoCo, rclpy) also
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from wmm_control.nodes import exits
 
-__all__ = ["sim_node", "controller_node", "reference_node", "recorder_node"]
+__all__ = ["sim_node", "controller_node", "reference_node", "recorder_node", "stack_node"]
 
 
 def _run(module: str) -> int:
@@ -43,3 +43,8 @@ def reference_node() -> int:
 def recorder_node() -> int:
     """`ros2 run wmm_control recorder_node`."""
     return _run("wmm_sim.nodes.recorder_node")
+
+
+def stack_node() -> int:
+    """`ros2 run wmm_control stack_node`: sim, reference and controller composed in one process."""
+    return _run("wmm_control.nodes.stack_node")

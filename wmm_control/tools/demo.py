@@ -46,6 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check-headless", action="store_true",
                    help="also run `wmm run` in this process and compare the metrics (they must agree to 1e-6)")
     p.add_argument("--timeout", type=float, help="give up after this many wall seconds (default 120 + 60 per sim s)")
+    p.add_argument("--composed", action="store_true",
+                   help="sim, reference and controller in one process (stack_node: component composition); "
+                        "the recorder in its own")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
 
@@ -138,7 +141,8 @@ def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None)
     try:
         while nodes["sim_node"].alive():
             rclpy.spin_once(node, timeout_sec=0.2)
-            dead = [n for n in ("recorder_node", "controller_node", "reference_node") if not nodes[n].alive()]
+            dead = [n for n in ("recorder_node", "controller_node", "reference_node")
+                    if n in nodes and not nodes[n].alive()]
             if dead and not nodes["sim_node"].wait(5.0):  # (the recorder ends as soon as the sim's
                 problem = f"{dead[0]} exited early (code {nodes[dead[0]].returncode})"  # node is gone)
                 break
@@ -148,7 +152,7 @@ def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None)
         else:
             bar.update(total_s)
             if nodes["sim_node"].returncode != 0:
-                problem = f"sim_node exited with code {nodes['sim_node'].returncode}"
+                problem = f"{nodes['sim_node'].name} exited with code {nodes['sim_node'].returncode}"
     finally:
         bar.close()
         node.destroy_node()
@@ -183,13 +187,17 @@ def main(args: argparse.Namespace) -> int:
     print(f"wmm demo: {scn.name}, plant {scn.sim['plant']}, controller {scn.controller['controller']}, "
           f"{duration:g} s sim → {out}  (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
           f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']})", flush=True)
-    nodes = {name: NodeProcess(name, [executable(name), "--ros-args", "--params-file", str(params)],
-                               out / "logs" / f"{name}.log", env) for name in START_ORDER}
+    # --composed: the stack_node process stands in for the sim's (it ends the run as the sim does)
+    order = ("recorder_node", "sim_node") if args.composed else START_ORDER
+    exe = {"sim_node": "stack_node"} if args.composed else {}
+    nodes = {name: NodeProcess(exe.get(name, name), [executable(exe.get(name, name)), "--ros-args", "--params-file",
+                                                     str(params)], out / "logs" / f"{exe.get(name, name)}.log", env)
+             for name in order}
     timeout = args.timeout or 120.0 + 60.0 * duration
     wall0 = time.perf_counter()
     interrupted = False
     try:
-        for name in START_ORDER:
+        for name in order:
             nodes[name].start()
         problem = _watch(nodes, duration, timeout, args.progress)
         if not problem:

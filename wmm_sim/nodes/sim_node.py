@@ -171,6 +171,8 @@ class SimNode(Node):
         self._step_timer = None  # (kept for subclasses; the realtime steps run on _step_thread)
         self._step_thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self.realtime_started = Future()  # done when the realtime stepping thread starts
+        self.composed_subscriptions: list = []  # stack_node (realtime): served by the stepping thread after a step
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics_timer, clock=steady)
         self.get_logger().info(f"{self.mode} sim, plant {plant.name}, dt {plant.dt} s, "
                                f"duration {P['duration']} s: waiting for the controller")
@@ -258,6 +260,7 @@ class SimNode(Node):
         self._cmd_group.claimed = True  # from now on the stepping thread takes the commands
         self._step_thread = threading.Thread(target=self._step_loop, name="wmm_sim_steps", daemon=True)
         self._step_thread.start()
+        self.realtime_started.set_result(True)
 
     def _missing(self) -> str:
         """What the start still waits for ('' = nothing)."""
@@ -530,6 +533,8 @@ class SimNode(Node):
             if self.paused or self.finished.done():
                 return
             self._step_realtime()
+            for sub in self.composed_subscriptions:  # stack_node: the controller's state, its tick, its command
+                drain(sub)
 
     def _step_realtime(self) -> None:
         """Realtime: one step with the newest command (the lock held)."""

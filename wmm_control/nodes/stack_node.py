@@ -1,0 +1,121 @@
+"""`stack_node`: the sim, the reference and the controller composed in one process (ROS 2 component composition).
+
+``ros2 run wmm_control stack_node --ros-args --params-file FILE`` takes the same params file as the three node
+executables (each node reads its own section). The nodes still talk over DDS topics — the recorder, ``ros2
+topic``, replay and the analysis see the same streams — but within one process Fast DDS delivers a sample to
+a reader of the same participant as the writer publishes it, so the hops cost no wake-up:
+
+- **lockstep**: one thread, one :class:`~wmm_control.nodes.spin.HotLoop` over the sim's command subscriptions
+  and the controller's state subscriptions: the sim's step, its state, the controller's tick and its command
+  follow each other back to back;
+- **realtime**: until the sim starts stepping (the controller's answer to the state of t = 0), as lockstep;
+  from then on the sim's stepping thread serves the controller's state subscriptions itself right after each
+  step (:attr:`SimNode.composed_subscriptions`): step, state, law tick and command in one thread, every
+  period, with no thread or process hand-over on the critical path. The main thread serves everything else
+  (the reference windows, parameters, services, diagnostics).
+
+The controller's parameter changes, /reference windows and diagnostics are then handled on the main thread
+while the stepping thread ticks: a window or a parameter set is handed over as one reference assignment
+(applied at the next tick), as with a separate process.
+"""
+
+from __future__ import annotations
+
+import gc
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from wmm_control.config_loader import preflight
+from wmm_control.errors import ConfigError, WmmError
+from wmm_control.nodes import exits
+from wmm_control.nodes.spin import _NODE_PROCESS, SPIN_SLICE_S, HotLoop
+
+__all__ = ["main", "build_stack", "NODE_NAMES"]
+
+NODE_NAMES = ("wmm_sim", "wmm_reference", "wmm_controller")
+
+
+def build_stack(context=None, *, sim_class=None):
+    """(sim, reference, controller) nodes in ``context`` (parameters from the context's arguments);
+    ``sim_class``: a SimNode subclass (the bench's recording sim)."""
+    from wmm_control.nodes.controller_node import ControllerNode
+    from wmm_control.nodes.reference_node import ReferenceNode
+    from wmm_sim.nodes.sim_node import SimNode
+
+    SimNode = sim_class or SimNode  # noqa: N806
+
+    nodes = []
+    try:
+        nodes.append(ReferenceNode(context=context))
+        nodes.append(ControllerNode(context=context))
+        nodes.append(SimNode(context=context))
+    except BaseException:
+        for node in nodes:
+            node.destroy_node()
+        raise
+    reference, controller, sim = nodes
+    if sim.mode != controller.mode:
+        for node in nodes:
+            node.destroy_node()
+        raise ConfigError(f"stack_node: wmm_sim mode {sim.mode!r} and wmm_controller mode {controller.mode!r} differ")
+    return sim, reference, controller
+
+
+def _spin(executor, sim, controller) -> None:
+    """Serve the stack until the sim finishes, a stop request or a shutdown (module docstring)."""
+    ctrl_subs = list(controller.hot_subscriptions)
+    if sim.mode == "lockstep":
+        loop = HotLoop(executor, [*sim.hot_subscriptions, *ctrl_subs])
+        while sim.context.ok() and not sim.finished.done() and not exits.requested():
+            loop.spin_until(sim.finished, timeout_s=SPIN_SLICE_S)
+        return
+    loop = HotLoop(executor, ctrl_subs)  # realtime, before the start: the answer to t = 0 on this thread
+    while sim.context.ok() and not sim.realtime_started.done() and not sim.finished.done() and not exits.requested():
+        loop.spin_until(sim.realtime_started, timeout_s=SPIN_SLICE_S)
+    for sub in ctrl_subs:  # from now on the stepping thread takes the controller's state
+        sub.callback_group.claimed = True
+    sim.composed_subscriptions = ctrl_subs
+    while sim.context.ok() and not sim.finished.done() and not exits.requested():
+        executor.spin_until_future_complete(sim.finished, timeout_sec=SPIN_SLICE_S)
+
+
+def main(args: list[str] | None = None, *, sim_class=None) -> int:
+    """``ros2 run wmm_control stack_node --ros-args --params-file FILE``: exit code as the sim node's (0 after a
+    normal end, SIGINT or SIGTERM; 1 on a plant error; 2 for a refused configuration, one line).
+    Node-specific overrides take the node's name: ``-p wmm_sim:duration:=3.0``."""
+    exits.install()
+    _NODE_PROCESS["own"] = True  # the process is the stack's: process-wide scheduling (SCHED_FIFO) allowed
+    nodes, executor = [], None
+    try:
+        from rclpy.signals import SignalHandlerOptions
+
+        preflight(sys.argv if args is None else args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        if exits.requested():
+            return 0
+        sim, reference, controller = build_stack(sim_class=sim_class)
+        nodes = [controller, reference, sim]
+        gc.collect()
+        gc.freeze()
+        executor = SingleThreadedExecutor()
+        for node in nodes:
+            executor.add_node(node)
+        _spin(executor, sim, controller)
+        return 0 if exits.requested() else int(sim.exit_code)
+    except WmmError as err:
+        print(f"stack_node: error: {err}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -23,8 +23,8 @@ from wmm_control.scenario import load_scenario
 WMM = str(Path(sys.executable).parent / "wmm")
 CONFIG = "config/paper_fig5_9.yaml"
 # realtime: sim step 5 ms, a state every 2nd step (publish_rate_hz 100: every 10 ms), 40 steps
-REALTIME = ["sim.mode=realtime", "controller.mode=realtime", "sim.dt=0.005", "sim.publish_rate_hz=100",
-            "sim.duration=0.2", "controller.rate_hz=200", "sim.wait_for_controller=false"]
+REALTIME = ["sim.mode=realtime", "controller.mode=realtime", "sim.dt=0.005", "sim.publish_rate_hz=100.0",
+            "sim.duration=0.2", "controller.rate_hz=200.0", "sim.wait_for_controller=false"]
 LOCKED = ["sim.duration=2.0"]  # lockstep, dt 1 ms: 2000 steps planned
 
 

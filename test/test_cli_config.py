@@ -93,3 +93,27 @@ def test_a_singular_start_is_refused(tmp_path):
     r = wmm("run", "--config", "config/type_2_1.yaml", "--set", "sim.q0=[2.0, 0.0, 0.0, -0.46444838, -0.785, -0.785]",
             "--duration", "0.01", "--out", str(tmp_path))
     assert r.returncode == 2 and "singular" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+@pytest.mark.parametrize("value,fix", [("[50,50,50,50]", "write 50.0"), ("[50.0, 50, 50.0, 50.0]", "write 50.0")])
+def test_set_and_the_same_line_in_a_file_are_refused_alike(tmp_path, value, fix):
+    """`--set controller.gains.kp=VALUE` and the line `kp: VALUE` in a file: both refused in one line, exit 2,
+    with the fix to write (the nodes refuse integers for a double array too)."""
+    as_set = wmm("run", "--config", "config/paper_fig5_9.yaml", "--set", f"controller.gains.kp={value}",
+                 "--duration", "0.01", "--out", str(tmp_path / "a"))
+    in_file = wmm("run", "--config", write(tmp_path, f"wmm_controller:\n  ros__parameters:\n    gains:\n"
+                                                     f"      kp: {value}\n"), "--duration", "0.01",
+                  "--out", str(tmp_path / "b"))
+    for r in (as_set, in_file):
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+        assert "gains.kp" in lines[0] and fix in lines[0], lines[0]
+    assert "s.yaml:4 [wmm_controller]" in in_file.stderr and "--set [wmm_controller]" in as_set.stderr
+
+
+def test_set_reads_numbers_as_ros_does():
+    """On the command line as in a file: 1e-3 is a double (ROS 2's typing, not YAML 1.1's string), 10 an integer."""
+    scn = load_scenario(None, ["sim.dt=1e-3", "controller.nn.hidden=10", "sim.plant='mujoco'"])
+    assert scn.sim["dt"] == 0.001 and scn.controller["nn.hidden"] == 10 and scn.sim["plant"] == "mujoco"
+    with pytest.raises(ConfigError, match=r"duration: expected a double \(write 10\.0"):
+        load_scenario(None, ["sim.duration=10"])

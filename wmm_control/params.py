@@ -1,9 +1,10 @@
 """Parameter schema of the three nodes: declared once (type, default, description, range), used by the
 headless runner's scenario loader AND by the ROS nodes (as ParameterDescriptors).
 
-Names follow the paper's symbols (DESIGN.md). Per-output lists have length p; an empty list means
-"derive it" where the description says so. Types are strict in files (a float parameter must be written
-with a decimal point, 50.0, because ROS 2 params files type 50 as an integer); `--set` values are coerced.
+Names follow the paper's symbols (docs/design.md). Per-output lists have length p; an empty list means
+"derive it" where the description says so. Types are strict, in files and in `--set` alike
+(wmm_control.config_loader): a double parameter is written with a decimal point, 50.0, because ROS 2 params
+files type 50 as an integer and the nodes refuse it.
 """
 
 from __future__ import annotations
@@ -183,22 +184,30 @@ def defaults(node: str) -> dict[str, Any]:
     return {k: (list(s.default) if isinstance(s.default, list) else s.default) for k, s in SCHEMAS[node].items()}
 
 
-def coerce(spec: ParamSpec, value: Any, where: str, strict: bool = False) -> Any:
+def _shown(value: Any, limit: int = 80) -> str:
+    """repr(value) for a message, cut to ``limit`` characters (a 10,000-entry list stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
+def coerce(spec: ParamSpec, value: Any, where: str) -> Any:
     """Check one value against its spec; return it in canonical Python type, or raise ConfigError.
 
-    ``strict`` refuses an integer where a double is declared (what ROS 2 does with params files).
+    One rule for params files, ``--set`` and ``-p``: values typed as ROS 2 types them, and an integer where a
+    double is declared is refused ("write 50.0"), since the nodes' params-file parser types 50 as an integer
+    and rclpy refuses that for a double.
     """
     label = f"{where}: {spec.name}"
 
     def num(x: Any, integer: bool) -> float | int:
         if isinstance(x, bool) or not isinstance(x, (int, float)):
-            raise ConfigError(f"{label}: expected a {'whole number' if integer else 'number'}, got {x!r}")
+            raise ConfigError(f"{label}: expected a {'whole number' if integer else 'number'}, got {_shown(x)}")
         if integer:
             if isinstance(x, float):
-                raise ConfigError(f"{label}: expected a whole number, got {x!r}")
+                raise ConfigError(f"{label}: expected a whole number, got {_shown(x)}")
             out: float | int = int(x)
         else:
-            if strict and isinstance(x, int):
+            if isinstance(x, int):
                 raise ConfigError(f"{label}: expected a double (write {x}.0: ROS 2 types {x} as an integer)")
             out = float(x)
         if out != out or out in (float("inf"), float("-inf")):
@@ -211,22 +220,22 @@ def coerce(spec: ParamSpec, value: Any, where: str, strict: bool = False) -> Any
     t = spec.type
     if t == BOOL:
         if not isinstance(value, bool):
-            raise ConfigError(f"{label}: expected true or false, got {value!r}")
+            raise ConfigError(f"{label}: expected true or false, got {_shown(value)}")
         return value
     if t == STR:
         if not isinstance(value, str):
-            raise ConfigError(f"{label}: expected a string, got {value!r}")
+            raise ConfigError(f"{label}: expected a string, got {_shown(value)}")
         if spec.choices and value not in spec.choices:
-            raise ConfigError(f"{label}: expected one of {', '.join(spec.choices)}, got {value!r}")
+            raise ConfigError(f"{label}: expected one of {', '.join(spec.choices)}, got {_shown(value)}")
         return value
     if t in (FLOAT, INT):
         return num(value, t == INT)
     if t in (FLOATS, STRS):
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{label}: expected a list, got {value!r}")
+            raise ConfigError(f"{label}: expected a list, got {_shown(value)}")
         if t == STRS:
             if not all(isinstance(x, str) for x in value):
-                raise ConfigError(f"{label}: expected a list of strings, got {value!r}")
+                raise ConfigError(f"{label}: expected a list of strings, got {_shown(value)}")
             return list(value)
         return [num(x, False) for x in value]
     raise AssertionError(t)

@@ -1,18 +1,19 @@
 """Scenario files: ROS 2 params files with sections wmm_sim, wmm_reference, wmm_controller.
 
-The same file is read by the nodes (``--ros-args --params-file FILE``) and by the headless runner through
-:func:`load_scenario`, which checks every name against the schema (typos are errors), every value's type
-(strictly: a double must be written 50.0) and range, and applies ``--set node.param=value`` overrides.
+The same file is read by the nodes (``--ros-args --params-file FILE``, after their pre-flight) and by the
+headless runner through :func:`load_scenario`; both read it with :mod:`wmm_control.config_loader` (bounded,
+typed as ROS 2 types it), then check every name against the schema (typos are errors), every value's type
+(a double must be written 50.0) and range. ``--set node.param=value`` overrides follow the same rules.
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from wmm_control.config_loader import parse_value, read_params_file, typed_section, unknown_parameter
 from wmm_control.errors import ConfigError
 from wmm_control.params import SCHEMAS, coerce, defaults, node_name
 
@@ -74,9 +75,10 @@ def nest(flat: dict[str, Any]) -> dict:
 
 
 def resolve_config(path: str | Path) -> Path:
-    """A scenario path as given, or under the package's config/ directory."""
+    """A scenario path as given (whatever it names: the loader says what is wrong with it), else the file
+    of that name under the package's config/ directory."""
     p = Path(path)
-    if p.is_file():
+    if os.path.lexists(p):
         return p
     if (CONFIG_DIR / p.name).is_file():
         return CONFIG_DIR / p.name
@@ -91,60 +93,26 @@ def load_scenario(path: str | Path | None, overrides: list[str] = ()) -> Scenari
     if path is not None:
         src = resolve_config(path)
         name = src.stem
-        try:
-            doc = yaml.safe_load(src.read_text())
-        except yaml.YAMLError as err:
-            mark = getattr(err, "problem_mark", None)
-            where = f" line {mark.line + 1}" if mark else ""
-            raise ConfigError(f"{src}:{where} malformed YAML ({getattr(err, 'problem', err)})") from err
-        except OSError as err:
-            raise ConfigError(f"{src}: cannot read ({err.strerror})") from err
-        if not isinstance(doc, dict):
-            raise ConfigError(f"{src}: expected a mapping of node sections (wmm_sim, wmm_reference, wmm_controller)")
-        for node, section in doc.items():
-            canon = node_name(str(node).lstrip("/"))
-            if not isinstance(section, dict) or set(section) != {"ros__parameters"} \
-                    or not isinstance(section["ros__parameters"], dict):
-                raise ConfigError(f"{src}: section {node} must hold exactly one mapping 'ros__parameters'")
-            for key, val in flatten(section["ros__parameters"]).items():
-                params[canon][key] = _check(canon, key, val, f"{src} [{canon}]", strict=True)
+        pf = read_params_file(src)
+        for node, specs in SCHEMAS.items():
+            params[node].update(typed_section(pf, node, specs))
     for item in overrides:
         node, key, val = parse_set(item)
-        params[node][key] = _check(node, key, val, "--set", strict=False)
+        spec = SCHEMAS[node].get(key)
+        if spec is None:
+            raise unknown_parameter(node, key, SCHEMAS[node], f"--set [{node}]")
+        params[node][key] = coerce(spec, val, f"--set [{node}]")
     return Scenario(name=name, path=src, params=params)
 
 
-def _check(node: str, key: str, val: Any, where: str, strict: bool) -> Any:
-    spec = SCHEMAS[node].get(key)
-    if spec is None:
-        close = [k for k in SCHEMAS[node] if k.split(".")[-1] == key.split(".")[-1] or k.startswith(key)]
-        hint = f" (did you mean {', '.join(close)}?)" if close else ""
-        raise ConfigError(f"{where}: unknown parameter {key!r} for {node}{hint}")
-    return coerce(spec, val, where, strict=strict)
-
-
 def parse_set(item: str) -> tuple[str, str, Any]:
-    """'controller.gains.kp=[1.0, 2.0]' → ('wmm_controller', 'gains.kp', [1.0, 2.0]) (value parsed as YAML)."""
+    """'controller.gains.kp=[1.0, 2.0]' → ('wmm_controller', 'gains.kp', [1.0, 2.0]): the value read as in a
+    params file (ROS 2's typing: 50 is an integer, 50.0 and 1e6 doubles)."""
     if "=" not in item:
         raise ConfigError(f"--set {item!r}: expected node.param=value")
     lhs, rhs = item.split("=", 1)
     if "." not in lhs:
         raise ConfigError(f"--set {item!r}: expected node.param=value (node: sim, reference or controller)")
     node, key = lhs.split(".", 1)
-    try:
-        val = yaml.safe_load(rhs)
-    except yaml.YAMLError as err:
-        raise ConfigError(f"--set {item!r}: value is not valid YAML") from err
-    return node_name(node), key.strip(), _numbers(val)
-
-
-def _numbers(val: Any) -> Any:
-    """YAML 1.1 reads 1e6 as a string; on the command line it means a number."""
-    if isinstance(val, list):
-        return [_numbers(v) for v in val]
-    if isinstance(val, str):
-        try:
-            return float(val)
-        except ValueError:
-            return val
-    return val
+    node, key = node_name(node), key.strip()
+    return node, key, parse_value(rhs, f"--set [{node}]", key)

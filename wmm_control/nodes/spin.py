@@ -37,6 +37,7 @@ from rclpy.node import Node
 from rclpy.subscription import Subscription
 from rclpy.task import Future
 
+from wmm_control.config_loader import preflight
 from wmm_control.errors import WmmError
 from wmm_control.nodes import exits
 
@@ -232,9 +233,12 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
     A node with a non-empty ``hot_subscriptions`` list is spun by a :class:`HotLoop` (with a
     SingleThreadedExecutor for the rest), unless WMM_HOT_LOOP=0.
 
+    Before rclpy parses them, every ``--params-file`` of the ROS arguments passes the loader `wmm run` uses
+    (:func:`wmm_control.config_loader.preflight`): a file it refuses ends the process with one line.
+
     Returns the process exit code: the node's ``exit_code`` (0 unless it failed while running), 0 after
     SIGINT / SIGTERM (at any moment: :mod:`wmm_control.nodes.exits`) or an external shutdown, or 2 after a
-    WmmError at start-up (one line on stderr).
+    WmmError at start-up, a refused params file included (one line on stderr).
     """
     exits.install()
     _NODE_PROCESS["own"] = True
@@ -242,6 +246,7 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
     try:
         from rclpy.signals import SignalHandlerOptions
 
+        preflight(sys.argv if args is None else args)
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         if exits.requested():
             return 0

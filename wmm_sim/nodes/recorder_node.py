@@ -57,8 +57,9 @@ from rclpy.task import Future
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_from_rclpy, subscription_qos
 from wmm_control.bag.topics import (CLOCK, DEFAULT_TOPICS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, READY_TOPICS,
-                                    REFERENCE, STACK_TOPICS, valid_clock_ns, valid_header_stamp_ns)
+                                    REFERENCE, STACK_TOPICS, node_topic, valid_clock_ns, valid_header_stamp_ns)
 from wmm_control.bag.writer import BagWriter, SimClockStamper
+from wmm_control.config_loader import preflight, read_text
 from wmm_control.errors import ConfigError
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
@@ -142,9 +143,9 @@ class RecorderNode(Node):
         scenario_text = None
         if self.p["scenario_file"]:
             try:
-                scenario_text = Path(self.p["scenario_file"]).read_text()
-            except OSError as err:
-                raise ConfigError(f"scenario_file: cannot read {self.p['scenario_file']} ({err.strerror})") from err
+                scenario_text = read_text(self.p["scenario_file"])  # bounded: a regular file of at most 1 MB
+            except ConfigError as err:
+                raise ConfigError(f"scenario_file: {err}") from err
         try:
             self._include = re.compile(self.p["regex"]) if self.p["regex"] else None
             self._exclude = re.compile(self.p["exclude"]) if self.p["exclude"] else None
@@ -162,6 +163,7 @@ class RecorderNode(Node):
     def _setup(self, scenario_text: str | None) -> None:
         self.bag.set_custom_data("wmm.scenario", self.scenario)
         self.bag.set_custom_data("wmm.recorded_at", datetime.datetime.now().astimezone().isoformat(timespec="seconds"))
+        self.bag.set_custom_data("wmm.namespace", self.get_namespace())  # the reader maps /ns/x back to /x
         self.bag.set_custom_data("wmm.recorder", yaml.safe_dump(self.p, sort_keys=True))
         if scenario_text is not None:
             self.bag.set_custom_data("wmm.scenario_file", scenario_text)
@@ -171,6 +173,7 @@ class RecorderNode(Node):
         self._subs: dict = {}
         self._hot_group = HotCallbackGroup()  # main(): the subscriptions are served by a HotLoop
         self._types: dict[str, str] = {}
+        self._fqn: dict[str, str] = {}  # topic (the bag tools' name) -> the name it resolved to (recorded)
         self._stamped: set[str] = set()
         self._tol_ns = int(self.p["stamp_tolerance_s"] * 1e9)
         self._tracks: dict[str, SeqTracks] = {}
@@ -232,24 +235,27 @@ class RecorderNode(Node):
     def _subscribe(self, topic: str, msgtype: str) -> None:
         if msgtype not in self.bag.typestore.types:
             raise BagError(f"{topic}: type {msgtype} is not a ROS 2 Jazzy type known to rosbags: not recorded")
-        offered = [qos_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
+        name = node_topic(topic)  # relative for the stack's own topics: they resolve in this node's namespace
+        offered = [qos_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(name)]
         spec = DEFAULT_TOPICS.get(topic)
         qos = subscription_qos(offered if spec is None else [], depth=self.p["queue_depth"],
                                transient_local=topic == REFERENCE)  # no /clock history: the bag starts now
         self._types[topic] = msgtype
         if self.bag.has_header(msgtype):
             self._stamped.add(topic)
-        self._subs[topic] = self.create_subscription(message_class(msgtype), topic, _Sink(self, topic), qos, raw=True,
-                                                     callback_group=self._hot_group)
+        self._subs[topic] = sub = self.create_subscription(message_class(msgtype), name, _Sink(self, topic), qos,
+                                                           raw=True, callback_group=self._hot_group)
+        self._fqn[topic] = sub.topic_name  # what the bag records: /robot1/joint_states under /robot1
 
     # -- hot path -------------------------------------------------------------------------------------
     def _connection(self, topic: str):
-        conn = self.bag.connections.get(topic)
+        fqn = self._fqn[topic]
+        conn = self.bag.connections.get(fqn)
         if conn is None:
-            offered = [qos_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
+            offered = [qos_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(fqn)]
             if not offered and topic in DEFAULT_TOPICS:
                 offered = [DEFAULT_TOPICS[topic].qos]
-            conn = self.bag.add_topic(topic, self._types[topic], offered_qos=offered)
+            conn = self.bag.add_topic(fqn, self._types[topic], offered_qos=offered)
         return conn
 
     def _track(self, topic: str, info: dict) -> bool:
@@ -398,9 +404,11 @@ class RecorderNode(Node):
         waiting = self._record - set(self._subs) - {CLOCK}  # requested topics of types not known up front
         if (self._include is not None or waiting) and now - self._last_discovery > 1.0:
             self._last_discovery = now
+            known = set(self._fqn.values())
             for topic, types in self.get_topic_names_and_types():
                 wanted = topic in waiting or (self._include is not None and self._include.fullmatch(topic))
-                if wanted and topic not in self._subs and topic != CLOCK and not self._excluded(topic) and types:
+                if (wanted and topic not in self._subs and topic not in known and topic != CLOCK
+                        and not self._excluded(topic) and types):
                     try:
                         self._subscribe(topic, types[0])
                         self._record.add(topic)
@@ -501,6 +509,11 @@ def main(args: list[str] | None = None) -> int:
     """``ros2 run wmm_control recorder_node [--ros-args -p output:=DIR ...]``; exit 0 with a complete bag."""
     from wmm_control.nodes import exits
 
+    try:  # the params files, as every node checks them (nodes.spin.run_main), and this node's own section
+        preflight(sys.argv if args is None else args, {NODE_NAME: {s.name: s for s in RECORDER_PARAMS}})
+    except ConfigError as err:
+        print(f"{NODE_NAME}: error: {err}", file=sys.stderr)
+        return 2
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stops = [0]
 

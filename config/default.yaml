@@ -6,7 +6,7 @@
 #    robustifying gain k_n h of (52) exceeds what a 1 kHz loop can take;
 #  - the model-known part of N(x_w) as feedforward (nominal_compensation), so the network learns a residual.
 # Doubles are written with a decimal point: ROS 2 types 50 as an integer and refuses it for a double.
-wmm_sim:
+/**/wmm_sim:
   ros__parameters:
     mode: lockstep
     plant: mujoco
@@ -25,7 +25,7 @@ wmm_sim:
       coulomb: 0.8
     payload:
       mass: 0.0
-wmm_reference:
+/**/wmm_reference:
   ros__parameters:
     shape: circle
     center: [0.0, 0.0]
@@ -35,7 +35,7 @@ wmm_reference:
     arm_targets: [0.7853981633974483, 0.7853981633974483]   # theta_d1 = theta_d2 = pi/4
     preview_s: 0.5
     preview_dt: 0.01
-wmm_controller:
+/**/wmm_controller:
   ros__parameters:
     controller: neural_ppf
     rate_hz: 1000.0

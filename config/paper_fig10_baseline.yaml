@@ -4,7 +4,7 @@
 # The paper leaves out the circle and the robot's numbers (its ref. [40]): our choices are in the README
 # (circle r = 2 m about the origin at 0.2 rad/s, q(0) = [2, 0, 0, -pi/4, -pi/4], robot wmm_2_0.xml).
 # Doubles are written with a decimal point: ROS 2 types 50 as an integer and refuses it for a double.
-wmm_sim:
+/**/wmm_sim:
   ros__parameters:
     mode: lockstep
     plant: ideal
@@ -23,7 +23,7 @@ wmm_sim:
       coulomb: 0.8
     payload:
       mass: 0.0
-wmm_reference:
+/**/wmm_reference:
   ros__parameters:
     shape: circle
     center: [0.0, 0.0]
@@ -33,7 +33,7 @@ wmm_reference:
     arm_targets: [0.7853981633974483, 0.7853981633974483]   # theta_d1 = theta_d2 = pi/4
     preview_s: 0.5
     preview_dt: 0.01
-wmm_controller:
+/**/wmm_controller:
   ros__parameters:
     controller: passivity_arc
     rate_hz: 1000.0

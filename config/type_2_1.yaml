@@ -1,7 +1,7 @@
 # Type (2,1): one steered drive wheel + two rear omni wheels + two-link arm, exact-model plant.
 # Outputs y = [x_R, y_R, gamma^1 = steer_front, q_r] (9).
 # Doubles are written with a decimal point: ROS 2 types 50 as an integer and refuses it for a double.
-wmm_sim:
+/**/wmm_sim:
   ros__parameters:
     mode: lockstep
     plant: ideal
@@ -20,7 +20,7 @@ wmm_sim:
       coulomb: 0.8
     payload:
       mass: 0.0
-wmm_reference:
+/**/wmm_reference:
   ros__parameters:
     model:
       description: wmm_2_1.xml   # names the outputs (9) of /reference
@@ -33,7 +33,7 @@ wmm_reference:
     arm_targets: [0.7853981633974483, 0.7853981633974483]   # theta_d1 = theta_d2 = pi/4
     preview_s: 0.5
     preview_dt: 0.01
-wmm_controller:
+/**/wmm_controller:
   ros__parameters:
     controller: neural_ppf
     rate_hz: 1000.0

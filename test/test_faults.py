@@ -209,7 +209,7 @@ def test_unstable_plant_stops_the_run_with_a_clear_error_and_a_valid_bag(tmp_pat
 def _params_file(tmp_path: Path, bag: Path) -> Path:
     """The scenario with a recorder section; the sim runs forever and waits for the recorder."""
     doc = yaml.safe_load(CONFIG.read_text())
-    doc["wmm_sim"]["ros__parameters"].update(duration=0.0, wait_for_subscribers=["wmm_recorder"])
+    doc["/**/wmm_sim"]["ros__parameters"].update(duration=0.0, wait_for_subscribers=["wmm_recorder"])
     doc["wmm_recorder"] = {"ros__parameters": {"output": str(bag), "scenario": "faults"}}
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(doc))

@@ -1,22 +1,29 @@
 """Topic names of the stack and the publishers' history depth (ROS-free: used by the nodes and by the bag tools).
 
+Every topic the stack owns is **relative** (ROS naming): it resolves in the node's namespace, so
+``-r __ns:=/robot1`` moves a whole stack (``/robot1/joint_states`` …) and two robots share a domain without
+cross-talk. In the root namespace the names are what they always were (``/joint_states`` …). ``/clock`` stays
+global, as in ROS; two stacks with their own sim time on one domain remap it per stack
+(``-r /clock:=/robot1/clock``, what ``wmm demo --namespace`` does). :func:`canonical` gives the root-namespace
+name (the bag tools' keys).
+
 ``RECORDED_DEPTH``: the lockstep loop waits for the controller but not for the recorder, and a reliable writer
 keeps only ``depth`` unacknowledged samples, so the recorded streams are published KEEP_LAST 1000
 (docs/ros_interface.md: with 10, a recorder descheduled for 0.5 s lost ~160 samples per topic).
 """
 
 __all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
-           "MARKERS", "RECORDED_DEPTH", "publish_every"]
+           "MARKERS", "RECORDED_DEPTH", "publish_every", "canonical"]
 
 CLOCK = "/clock"
-JOINT_STATES = "/joint_states"
-ODOM = "/odom"
-REFERENCE = "/reference"
-COMMANDS = "/wmm_controller/commands"  # Float64MultiArray: realtime input of the sim (manual, ros2_control-style)
-JOINT_COMMANDS = "/wmm_controller/joint_commands"  # stamped JointState: the controller's command (protocol v2)
-INTERNALS = "/wmm_controller/internals"
-DIAGNOSTICS = "/diagnostics"
-MARKERS = "/wmm_sim/markers"  # visualization_msgs/MarkerArray: the robot, its reference path, the end-effector trail
+JOINT_STATES = "joint_states"
+ODOM = "odom"
+REFERENCE = "reference"
+COMMANDS = "wmm_controller/commands"  # Float64MultiArray: realtime input of the sim (manual, ros2_control-style)
+JOINT_COMMANDS = "wmm_controller/joint_commands"  # stamped JointState: the controller's command (protocol v2)
+INTERNALS = "wmm_controller/internals"
+DIAGNOSTICS = "diagnostics"  # relative too: each stack's own (remap to /diagnostics to merge several)
+MARKERS = "wmm_sim/markers"  # visualization_msgs/MarkerArray: the robot, its reference path, the end-effector trail
 RECORDED_DEPTH = 1000
 
 
@@ -24,3 +31,8 @@ def publish_every(dt: float, publish_rate_hz: float) -> int:
     """Steps per published state of the realtime sim (``publish_rate_hz`` 0: every step): the sim publishes the
     state after steps k with k % every == every - 1 (the bag's analysis reads the same schedule)."""
     return max(1, int(round(1.0 / (dt * publish_rate_hz)))) if publish_rate_hz > 0 else 1
+
+
+def canonical(name: str) -> str:
+    """The root-namespace (absolute) form of a topic name: ``joint_states`` → ``/joint_states``."""
+    return name if name.startswith("/") else "/" + name

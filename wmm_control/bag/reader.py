@@ -130,7 +130,7 @@ def scenario_from_custom(custom: dict[str, str], path: Path, overrides: list[str
         except yaml.YAMLError as err:
             raise BagError(f"{path}: custom_data[{key!r}] holds malformed parameters ({_yaml_problem(err)})") from err
         for node, section in (doc.items() if isinstance(doc, dict) else ()):
-            node = str(node).lstrip("/")
+            node = str(node).split("/")[-1]  # wmm_sim, /wmm_sim, /robot1/wmm_sim, /**/wmm_sim
             if node not in SCHEMAS or not isinstance(section, dict):
                 continue
             flat = flatten(section.get("ros__parameters") or {})
@@ -149,8 +149,16 @@ def scenario_from_custom(custom: dict[str, str], path: Path, overrides: list[str
     return scn
 
 
+def in_root_namespace(topic: str, namespace: str) -> str:
+    """A recorded topic name in the root namespace: ``/robot1/joint_states`` → ``/joint_states`` for a bag of a
+    stack run under ``/robot1`` (custom_data ``wmm.namespace``; its /clock is remapped to /robot1/clock)."""
+    ns = (namespace or "/").rstrip("/")
+    return topic[len(ns):] if ns and topic.startswith(ns + "/") else topic
+
+
 def _messages(reader: Reader, topic: str):
-    conns = [c for c in reader.connections if c.topic == topic]
+    ns = getattr(reader, "wmm_namespace", "")
+    conns = [c for c in reader.connections if in_root_namespace(c.topic, ns) == topic]
     return reader.messages(connections=conns) if conns else iter(())
 
 
@@ -175,7 +183,9 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
     path = Path(path)
     meta = read_metadata(path)
     custom = {str(k): str(v) for k, v in (meta.get("custom_data") or {}).items()}
-    counts = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in meta.get("topics_with_message_count", [])}
+    ns = str((meta.get("custom_data") or {}).get("wmm.namespace") or "")
+    counts = {in_root_namespace(t["topic_metadata"]["name"], ns): int(t["message_count"])
+              for t in meta.get("topics_with_message_count", [])}
     scn = scenario_from_custom(custom, path, overrides) or scenario
     if scn is None:
         raise BagError(f"{path}: the bag carries no parameters (not recorded by wmm_recorder?): "
@@ -188,6 +198,7 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
         raise BagError(f"{path}: malformed custom_data wmm.wall_s / wmm.lost ({err})") from err
     try:
         with Reader(path) as reader:
+            reader.wmm_namespace = ns  # (read by _messages)
             streams = _read_streams(reader, scn)
             run.extra_metrics = _read_extra_metrics(reader)
     except BagError:

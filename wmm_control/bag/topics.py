@@ -15,12 +15,18 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 
 from wmm_control.protocol import Reason, read_clock_ns, stamp_ok
 
-from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, MARKERS,
-                                ODOM, RECORDED_DEPTH, REFERENCE)
+from wmm_control import topics as _names
+from wmm_control.topics import RECORDED_DEPTH, canonical
+
+# The bag tools' names: the root-namespace form of the stack's topics (a bag of a namespaced stack records
+# /robot1/joint_states …; the recorder stores the namespace and the reader maps the names back).
+CLOCK, JOINT_STATES, ODOM, REFERENCE, COMMANDS, JOINT_COMMANDS, INTERNALS, DIAGNOSTICS, MARKERS = (
+    canonical(n) for n in (_names.CLOCK, _names.JOINT_STATES, _names.ODOM, _names.REFERENCE, _names.COMMANDS,
+                           _names.JOINT_COMMANDS, _names.INTERNALS, _names.DIAGNOSTICS, _names.MARKERS))
 
 __all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "CLOCK", "JOINT_STATES", "ODOM",
            "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS", "contract_qos", "clock_ns",
-           "header_stamp_ns", "valid_clock_ns", "valid_header_stamp_ns"]
+           "header_stamp_ns", "valid_clock_ns", "valid_header_stamp_ns", "OWNED", "node_topic"]
 
 
 _DEFAULT_TIME = QosTime(0, 0)  # rmw's "unspecified": the DDS default (infinite deadline, lifespan, lease)
@@ -66,6 +72,16 @@ DEFAULT_TOPICS: dict[str, TopicSpec] = {
     "/rosout": TopicSpec("/rosout", "rcl_interfaces/msg/Log", depth=1000),
     MARKERS: TopicSpec(MARKERS, "visualization_msgs/msg/MarkerArray", depth=100),  # the robot, for Foxglove
 }
+
+# The topics the stack owns: relative names in the nodes (they move with a namespace); the others (/clock,
+# /parameter_events, /rosout) are global.
+OWNED = (JOINT_STATES, ODOM, REFERENCE, COMMANDS, JOINT_COMMANDS, INTERNALS, DIAGNOSTICS, MARKERS)
+
+
+def node_topic(name: str) -> str:
+    """The name a node uses for the topic whose bag-tool name is ``name``: relative when the stack owns it."""
+    return name[1:] if name in OWNED else name
+
 
 # The streams of the closed loop: the recorder is "ready" when it is matched to a publisher on each.
 READY_TOPICS = (JOINT_STATES, ODOM, REFERENCE, JOINT_COMMANDS, INTERNALS)

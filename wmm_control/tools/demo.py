@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -46,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check-headless", action="store_true",
                    help="also run `wmm run` in this process and compare the metrics (they must agree to 1e-6)")
     p.add_argument("--timeout", type=float, help="give up after this many wall seconds (default 120 + 60 per sim s)")
+    p.add_argument("--namespace", metavar="NS", default="",
+                   help="run the stack under the ROS namespace NS (topics /NS/joint_states …, /clock remapped to "
+                        "/NS/clock): several robots' stacks share one domain without cross-talk")
     p.add_argument("--composed", action="store_true",
                    help="sim, reference and controller in one process (stack_node: component composition); "
                         "the recorder in its own")
@@ -53,19 +57,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="progress bar (default: when stderr is a terminal)")
 
 
-def _params_file(scn, out: Path, bag: Path) -> Path:
+def _params_file(scn, out: Path, bag: Path, namespace: str = "") -> Path:
     """The scenario as one ROS 2 params file for the four nodes (empty lists left out: ROS cannot type them,
-    and they are the 'derive it' defaults the nodes declare anyway)."""
+    and they are the 'derive it' defaults the nodes declare anyway). Under a namespace the sections are keyed
+    ``/**/<node>`` (rcl's wildcard: they apply to the node in any namespace)."""
+    key = (lambda n: f"/**/{n}") if namespace else (lambda n: n)
     doc = {}
     for node, flat in scn.params.items():
-        doc[node] = {"ros__parameters": nest({k: v for k, v in flat.items() if v != []})}
-    doc["wmm_sim"]["ros__parameters"]["wait_for_subscribers"] = ["wmm_recorder"]
-    doc["wmm_recorder"] = {"ros__parameters": {"output": str(bag), "scenario": scn.name,
-                                               "scenario_file": str(out / "params.yaml")}}
+        doc[key(node)] = {"ros__parameters": nest({k: v for k, v in flat.items() if v != []})}
+    doc[key("wmm_sim")]["ros__parameters"]["wait_for_subscribers"] = ["wmm_recorder"]
+    doc[key("wmm_recorder")] = {"ros__parameters": {"output": str(bag), "scenario": scn.name,
+                                                    "scenario_file": str(out / "params.yaml")}}
     path = out / "params.yaml"
     write_file(path, f"# wmm demo: the scenario {scn.name} as run (from {scn.path})\n"
                + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
     return path
+
+
+def _namespace(text: str) -> str:
+    """``robot1`` / ``/robot1`` / ``a/b`` → ``/robot1`` … ('' = the root namespace); ConfigError for a name ROS
+    refuses (segments of letters, digits and _, not starting with a digit)."""
+    from wmm_control.errors import ConfigError
+
+    text = text.strip().strip("/")
+    if not text:
+        return ""
+    if not all(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", seg) for seg in text.split("/")):
+        raise ConfigError(f"--namespace {text!r}: not a ROS namespace (segments of letters, digits and _, "
+                          "not starting with a digit)")
+    return "/" + text
 
 
 def _out_dir(args, scn) -> Path:
@@ -120,21 +140,22 @@ class _Progress:
             self.bar.close()
 
 
-def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None) -> str:
-    """Spin a small observer node until the sim exits; '' on success, else what went wrong."""
+def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None, namespace: str = "") -> str:
+    """Spin a small observer node (in the stack's namespace) until the sim exits; '' on success, else what went
+    wrong."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     rclpy.init()
-    node = rclpy.create_node("wmm_demo")
+    node = rclpy.create_node("wmm_demo", namespace=namespace or None)
     bar = _Progress(total_s, progress)
 
     def on_diag(msg):
         if any(s.name.startswith("wmm_sim") for s in msg.status):
             bar.update(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
 
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag,
+    node.create_subscription(DiagnosticArray, "diagnostics", on_diag,
                              QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
     t_end = time.monotonic() + timeout_s
     problem = ""
@@ -180,7 +201,8 @@ def main(args: argparse.Namespace) -> int:
     del exp
     out = make_dir(_out_dir(args, scn))
     bag = out / "bag"
-    params = _params_file(scn, out, bag)
+    ns = _namespace(args.namespace)
+    params = _params_file(scn, out, bag, ns)
     env = child_environment()
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # this process observes the same domain
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
@@ -190,8 +212,10 @@ def main(args: argparse.Namespace) -> int:
     # --composed: the stack_node process stands in for the sim's (it ends the run as the sim does)
     order = ("recorder_node", "sim_node") if args.composed else START_ORDER
     exe = {"sim_node": "stack_node"} if args.composed else {}
-    nodes = {name: NodeProcess(exe.get(name, name), [executable(exe.get(name, name)), "--ros-args", "--params-file",
-                                                     str(params)], out / "logs" / f"{exe.get(name, name)}.log", env)
+    remaps = ["-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock"] if ns else []  # the stack's own sim time
+    nodes = {name: NodeProcess(exe.get(name, name), [executable(exe.get(name, name)), "--ros-args", *remaps,
+                                                     "--params-file", str(params)],
+                               out / "logs" / f"{exe.get(name, name)}.log", env)
              for name in order}
     timeout = args.timeout or 120.0 + 60.0 * duration
     wall0 = time.perf_counter()
@@ -199,7 +223,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         for name in order:
             nodes[name].start()
-        problem = _watch(nodes, duration, timeout, args.progress)
+        problem = _watch(nodes, duration, timeout, args.progress, ns)
         if not problem:
             # The recorder finishes the bag by itself once the sim is gone (stop_on_sim_exit).
             nodes["recorder_node"].wait(30.0)

@@ -12,11 +12,20 @@ from wmm_control.nodes import exits
 __all__ = ["sim_node", "controller_node", "reference_node", "recorder_node", "stack_node"]
 
 
-def _run(module: str) -> int:
+def _run(module: str, node: str) -> int:
     exits.install()
     import importlib
+    import sys
+
+    from wmm_control.config_loader import preflight
+    from wmm_control.errors import ConfigError
 
     try:
+        try:  # the params files before the node module's heavy imports: a refusal comes at once (run_main repeats it)
+            preflight(sys.argv)
+        except ConfigError as err:
+            print(f"{node}: error: {err}", file=sys.stderr)
+            return 2
         node_module = importlib.import_module(module)
         return 0 if exits.requested() else node_module.main()
     finally:
@@ -27,24 +36,24 @@ def _run(module: str) -> int:
 
 def sim_node() -> int:
     """`ros2 run wmm_control sim_node`."""
-    return _run("wmm_sim.nodes.sim_node")
+    return _run("wmm_sim.nodes.sim_node", "wmm_sim")
 
 
 def controller_node() -> int:
     """`ros2 run wmm_control controller_node`."""
-    return _run("wmm_control.nodes.controller_node")
+    return _run("wmm_control.nodes.controller_node", "wmm_controller")
 
 
 def reference_node() -> int:
     """`ros2 run wmm_control reference_node`."""
-    return _run("wmm_control.nodes.reference_node")
+    return _run("wmm_control.nodes.reference_node", "wmm_reference")
 
 
 def recorder_node() -> int:
     """`ros2 run wmm_control recorder_node`."""
-    return _run("wmm_sim.nodes.recorder_node")
+    return _run("wmm_sim.nodes.recorder_node", "wmm_recorder")
 
 
 def stack_node() -> int:
     """`ros2 run wmm_control stack_node`: sim, reference and controller composed in one process."""
-    return _run("wmm_control.nodes.stack_node")
+    return _run("wmm_control.nodes.stack_node", "stack_node")

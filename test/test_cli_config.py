@@ -77,7 +77,9 @@ def test_every_shipped_config_loads_strictly_as_ros_params_files():
     for f in files:
         scn = load_scenario(f)
         doc = yaml.safe_load(f.read_text())
-        assert set(doc) <= set(SCHEMAS) and all("ros__parameters" in s for s in doc.values())
+        # keyed /**/<node> (rcl: the node in any namespace)
+        assert {k.removeprefix("/**/") for k in doc} <= set(SCHEMAS) and all(k.startswith("/**/") for k in doc)
+        assert all("ros__parameters" in s for s in doc.values())
         assert scn.sim["plant"] in ("ideal", "mujoco")
 
 

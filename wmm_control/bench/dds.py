@@ -1,40 +1,45 @@
 """The stack over DDS: lockstep steps per second (separate processes, and one executor in one process),
-and the realtime mode's missed periods and jitter at 1 kHz.
+and the realtime mode's missed periods and jitter.
 
 - Multi-process lockstep: ``controller_node``, ``reference_node`` and ``sim_node`` started as `ros2 run`
   starts them (the console scripts, ``--ros-args --params-file``); the figure is the sim's own count: steps
   from the end of its start-up handshake to its last step, over that wall time (its "finished: … steps/s"
   log line).
-- In-process lockstep: :class:`wmm_control.nodes.inprocess.InProcessStack` (the same nodes in one executor).
+- In-process lockstep: :class:`wmm_control.nodes.inprocess.InProcessStack` (the same nodes in one executor),
+  its nodes' log lines below WARN left out (they would land on the bench's stderr).
 - Realtime: the sim in ``realtime`` mode (:mod:`wmm_control.bench.rt_sim` records, at the sim, the wall time
-  of every step and whether a new command arrived since the previous step), the controller on its 1 kHz
-  sim-time timer. A period is *missed* when no command arrived during it (the step then applies the older
-  command, or zero effort after ``command_timeout``); the jitter is the 99th percentile of
-  |actual period − dt|. The first ``RT_WARMUP_S`` of wall time are left out (start-up).
+  of every step and whether a new command arrived since the previous step), the controller on its sim-time
+  timer at the same rate; missed periods and jitter as :mod:`wmm_control.bench.misses` defines them.
+  Optionally with a busy-looping neighbour process (:func:`wmm_control.bench.procs.busy_neighbour`).
 
-Children run with ``WMM_EXECUTOR=single`` like `wmm demo` (the EventsExecutor of these rclpy wheels stalls
-between processes) and inherit this process's ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE.
+Once the sim's figure is in (its "finished" line, or the realtime recording), the controller and the reference
+node are stopped first, then the sim: the sim's end-of-run wait for its readers' acknowledgements (up to
+``END_ACK_TIMEOUT_S``) is not part of any figure. Node processes as :mod:`wmm_control.bench.procs` starts them.
 """
 
 from __future__ import annotations
 
-import os
+import contextlib
 import re
-import signal
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Callable, Iterator
 
 import numpy as np
 import yaml
 
+from wmm_control.bench import procs
+from wmm_control.bench.misses import RT_WARMUP_S, period_stats
 from wmm_control.scenario import load_scenario
 
-__all__ = ["lockstep_multiprocess", "lockstep_inprocess", "realtime_1khz", "RT_WARMUP_S"]
+__all__ = ["lockstep_multiprocess", "lockstep_inprocess", "realtime_miss_fraction", "realtime_composed_1khz",
+           "RT_WARMUP_S"]
 
-RT_WARMUP_S = 1.0
 _FINISHED = re.compile(r"finished: (\d+) steps \(.*?\) in ([0-9.]+) s wall")
+_STARTED = "starting the realtime run"  # the sim's log line at the start of a realtime run
+SIM_EXIT_S = 5.0  # [s, wall] how long the sim may take to exit once its partners are gone
 
 
 def _write_params(config: str, overrides: list[str], folder: Path) -> Path:
@@ -44,71 +49,51 @@ def _write_params(config: str, overrides: list[str], folder: Path) -> Path:
     return path
 
 
-def _env() -> dict:
-    env = dict(os.environ)
-    env.setdefault("WMM_EXECUTOR", "single")
-    env["PYTHONUNBUFFERED"] = "1"
-    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
-    return env
-
-
-def _start(argv: list[str], log: Path, env: dict) -> subprocess.Popen:
-    with log.open("wb") as f:
-        return subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-
-
-def _stop(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
-    """SIGINT to the child's session, then SIGKILL (only our own children, by their process group)."""
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=grace_s)
-        except (ProcessLookupError, subprocess.TimeoutExpired):
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait()
-
-
-def _exe(name: str) -> str:
-    here = Path(sys.executable).parent / name
-    return str(here) if here.is_file() else name
-
-
 def _run_stack(config: str, overrides: list[str], sim_argv: list[str], timeout_s: float, folder: Path,
-               env: dict) -> tuple[str, int]:
-    """Start controller, reference, then the sim; wait for the sim to exit; returns (sim log, exit code)."""
+               env: dict, done: Callable[[], bool], busy_neighbour: bool = False,
+               partner_names: tuple[str, ...] = ("controller_node", "reference_node")) -> tuple[str, int | None]:
+    """Start controller, reference, then the sim; wait until ``done()`` (the figure is in), the sim exits or
+    ``timeout_s`` passes; stop the controller and the reference, then the sim (given SIM_EXIT_S to exit by
+    itself); returns (the sim's log, its exit code: 0 also after a SIGINT). ``busy_neighbour``: a busy-looping
+    process from the moment the sim logs the start of its run until ``done()``."""
     params = _write_params(config, overrides, folder)
     ros = ["--ros-args", "--params-file", str(params)]
-    procs = []
+    sim_log = folder / "sim_node.log"
+    partners, sim, finished = [], None, False
     try:
-        for exe in ("controller_node", "reference_node"):
-            procs.append(_start([_exe(exe), *ros], folder / f"{exe}.log", env))
-        sim = _start([*sim_argv, *ros], folder / "sim_node.log", env)
-        procs.append(sim)
-        try:
-            code = sim.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            code = -1
-        return (folder / "sim_node.log").read_text(errors="replace"), code
+        for name in partner_names:  # (none for the composed stack: sim_argv runs all three)
+            partners.append(procs.start([procs.exe(name), *ros], folder / f"{name}.log", env))
+        sim = procs.start([*sim_argv, *ros], sim_log, env)
+        if busy_neighbour:
+            procs.wait_until(lambda: _STARTED in sim_log.read_text(errors="replace"), sim, timeout_s)
+        with procs.busy_neighbour(busy_neighbour):
+            finished = procs.wait_until(done, sim, timeout_s)
     finally:
-        for proc in reversed(procs):
-            _stop(proc)
+        for proc in reversed(partners):
+            procs.stop(proc)
+        if sim is not None:
+            if finished:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    sim.wait(timeout=SIM_EXIT_S)
+            procs.stop(sim)
+    return sim_log.read_text(errors="replace"), sim.returncode
 
 
 def lockstep_multiprocess(config: str, *, duration_s: float, plant: str = "ideal", timeout_s: float = 120.0,
                           keep_logs: Path | None = None, hot_loop: bool = True) -> dict:
     """Lockstep steps per second with sim, reference and controller in three processes (``hot_loop=False``:
     the nodes spun by plain rclpy executors, WMM_HOT_LOOP=0, for comparison)."""
-    env = _env()
+    env = procs.node_env()
     if not hot_loop:
         env["WMM_HOT_LOOP"] = "0"
     with tempfile.TemporaryDirectory(prefix="wmm_bench_") as tmp:
         folder = keep_logs or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
+        sim_log = folder / "sim_node.log"
         log, code = _run_stack(config, [f"sim.duration={duration_s}", "sim.mode=lockstep", f"sim.plant={plant}",
-                                        "controller.mode=lockstep"], [_exe("sim_node")], timeout_s, folder, env)
+                                        "controller.mode=lockstep"], [procs.exe("sim_node")], timeout_s, folder, env,
+                               done=lambda: sim_log.is_file() and _FINISHED.search(sim_log.read_text(errors="replace"))
+                               is not None)
         m = _FINISHED.search(log)
         if code != 0 or m is None:
             raise RuntimeError(f"multi-process lockstep run failed (sim exit {code}): {log[-800:]}")
@@ -123,7 +108,7 @@ def lockstep_inprocess(config: str, *, duration_s: float, plant: str = "ideal") 
 
     scn = load_scenario(config, [f"sim.duration={duration_s}", "sim.mode=lockstep", f"sim.plant={plant}",
                                  "controller.mode=lockstep"])
-    with InProcessStack(scn) as stack:
+    with _nodes_below_warn_silent(), InProcessStack(scn) as stack:
         wall = stack.run(timeout_s=max(60.0, 20 * duration_s))
         steps = stack.sim.k
         kind = type(stack.executor).__name__
@@ -132,28 +117,48 @@ def lockstep_inprocess(config: str, *, duration_s: float, plant: str = "ideal") 
             "hot_loop": hot}
 
 
-def realtime_1khz(config: str, *, duration_s: float = 21.0, plant: str = "ideal", timeout_s: float = 90.0) -> dict:
-    """Realtime mode at 1 kHz: missed-period fraction and period jitter, measured at the sim."""
+@contextlib.contextmanager
+def _nodes_below_warn_silent() -> Iterator[None]:
+    """The default rcutils logger level at WARN while the block runs (then back): nodes built in this process
+    print no [INFO] lines on the bench's stderr."""
+    from rclpy.logging import LoggingSeverity, get_logger_effective_level, set_logger_level
+
+    before = get_logger_effective_level("")
+    set_logger_level("", LoggingSeverity.WARN)
+    try:
+        yield
+    finally:
+        set_logger_level("", before)
+
+
+def realtime_miss_fraction(config: str, *, rate_hz: float = 1000.0, duration_s: float = 11.0, plant: str = "ideal",
+                           busy_neighbour: bool = False, warmup_s: float = RT_WARMUP_S,
+                           timeout_s: float = 90.0, composed: bool = False) -> dict:
+    """Realtime mode at ``rate_hz`` (sim dt = 1 / rate, controller at the same rate) for ``duration_s`` of
+    sim time: missed-period fraction and period jitter, measured at the sim, the first ``warmup_s`` of wall time
+    left out (``busy_neighbour``: with one busy-looping process beside the stack from the start of the run to
+    its end; ``composed``: the one-process stack_node instead of three processes)."""
+    sim_argv = [sys.executable, "-m", "wmm_control.bench.rt_stack" if composed else "wmm_control.bench.rt_sim"]
     with tempfile.TemporaryDirectory(prefix="wmm_bench_rt_") as tmp:
         folder = Path(tmp)
-        env = _env()
+        env = procs.node_env()
         out = folder / "rt.npz"
         env["WMM_BENCH_RT_OUT"] = str(out)
         log, code = _run_stack(config, [f"sim.duration={duration_s}", "sim.mode=realtime", f"sim.plant={plant}",
-                                        "controller.mode=realtime", "sim.dt=0.001", "controller.rate_hz=1000.0"],
-                               [sys.executable, "-m", "wmm_control.bench.rt_sim"], timeout_s, folder, env)
+                                        "controller.mode=realtime", f"sim.dt={1.0 / rate_hz!r}",
+                                        f"controller.rate_hz={float(rate_hz)!r}"],
+                               sim_argv, timeout_s, folder, env, done=out.is_file, busy_neighbour=busy_neighbour,
+                               partner_names=() if composed else ("controller_node", "reference_node"))
         if code != 0 or not out.is_file():
-            raise RuntimeError(f"realtime run failed (sim exit {code}): {log[-800:]}")
+            raise RuntimeError(f"realtime run at {rate_hz:g} Hz failed (sim exit {code}): {log[-800:]}")
         data = np.load(out)
-        wall, fresh, dt = data["wall"], data["fresh"], float(data["dt"])
-    keep = wall - wall[0] >= RT_WARMUP_S
-    period_err = np.abs(np.diff(wall) - dt)[keep[1:]]
-    missed = ~fresh[keep]
-    seconds = np.floor(wall[keep] - wall[keep][0]).astype(int)
-    by_second = [round(float(np.mean(missed[seconds == s])), 4) for s in range(int(seconds.max()) + 1)]
-    return {"miss_fraction": float(np.mean(missed)), "jitter_p99_us": float(np.percentile(period_err, 99) * 1e6),
-            "miss_fraction_by_second": by_second,
-            "periods": int(keep.sum()), "missed": int(missed.sum()),
-            "period_mean_us": float(np.mean(np.diff(wall)[keep[1:]]) * 1e6),
-            "achieved_rate_hz": float((keep.sum() - 1) / (wall[keep][-1] - wall[keep][0])),
-            "measured_s": float(wall[keep][-1] - wall[keep][0]), "plant": plant, "executor": env["WMM_EXECUTOR"]}
+        stats = period_stats(data["wall"], data["fresh"], float(data["dt"]), warmup_s=warmup_s)
+    return {**stats, "rate_hz": float(rate_hz), "plant": plant, "executor": env["WMM_EXECUTOR"],
+            "busy_neighbour": busy_neighbour, "composed": composed}
+
+
+def realtime_composed_1khz(config: str, *, duration_s: float, plant: str = "ideal", **kw) -> dict:
+    """The composed one-process realtime mode (``stack_node``: sim, reference and controller in one process, the
+    controller ticked by the sim's stepping thread right after each step) at 1 kHz: what
+    :func:`realtime_miss_fraction` returns for it (the same recording at the sim)."""
+    return realtime_miss_fraction(config, rate_hz=1000.0, duration_s=duration_s, plant=plant, composed=True, **kw)

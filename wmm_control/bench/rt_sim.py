@@ -1,7 +1,9 @@
-"""The sim node with a recorder of its realtime steps, for :func:`wmm_control.bench.dds.realtime_1khz`.
+"""The sim node with a recorder of its realtime steps, for :func:`wmm_control.bench.dds.realtime_miss_fraction`.
 
 Per realtime step: the wall time (perf_counter) and whether a new command arrived since the previous step
-(the stepping thread takes the commands at the start of each step: "new" = taken by this step). Written to ``$WMM_BENCH_RT_OUT`` (npz: wall, fresh, dt) when the run ends. Run as
+(the stepping thread takes the commands at the start of each step: "new" = taken by this step; a missed period
+as :mod:`wmm_control.bench.misses` defines it). Written to ``$WMM_BENCH_RT_OUT`` (npz: wall, fresh, dt) at the
+last step, before the sim's end-of-run handshake. Run as
 ``python -m wmm_control.bench.rt_sim --ros-args --params-file FILE`` (what sim_node takes).
 """
 
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -41,11 +44,14 @@ class RecordingSimNode(SimNode):
         super()._step_realtime()
 
     def _finish(self) -> None:
-        super()._finish()
         path = os.environ.get("WMM_BENCH_RT_OUT")
-        if path:
-            n = self._rt_n
-            np.savez(path, wall=self._rt_wall[:n], fresh=self._rt_fresh[:n], dt=self.plant.dt)
+        if path:  # before the end-of-run handshake: the bench stops the stack as soon as this file is there
+            n, out = self._rt_n, Path(path)
+            tmp = out.with_name(out.name + ".part")
+            with tmp.open("wb") as f:
+                np.savez(f, wall=self._rt_wall[:n], fresh=self._rt_fresh[:n], dt=self.plant.dt)
+            os.replace(tmp, out)  # whole or absent
+        super()._finish()
 
 
 def main(args: list[str] | None = None) -> int:

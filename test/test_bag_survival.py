@@ -20,6 +20,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from stack_observer import Observer, start_node
+from test_bag_recorder import procs  # noqa: F401 - the fixture (processes stopped at the end)
 from wmm_control.bag.reader import read_metadata
 
 pytestmark = pytest.mark.timeout(240)
@@ -66,20 +67,6 @@ def tmpfs(tmp_path):
         yield mnt
     finally:
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
-
-
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in started:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
 
 
 def test_full_disk_closes_a_valid_bag_and_exits_non_zero(tmpfs, procs, private_domain):

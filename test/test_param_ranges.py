@@ -134,3 +134,17 @@ def test_every_live_edge_is_applied_or_refused_and_the_run_goes_on():
         assert stack.spin_until(lambda: stack.sim.k >= k + 200, 60.0), "the run did not go on"
         assert np.all(np.isfinite(stack.sim.plant.q))
     assert outcomes["accepted"] > 10 and outcomes["refused"] > 10, outcomes
+
+
+def test_wmm_run_warns_in_one_line_about_a_limit_above_the_rating(tmp_path):
+    """limits.torque above the robot file's ctrlrange: the run goes on (the plant caps it), with one warning line."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    r = subprocess.run([str(Path(sys.executable).parent / "wmm"), "run", "--config", CONFIG, "--duration", "0.02",
+                        "--set", "controller.limits.torque=50.0", "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    warnings_ = [line for line in r.stderr.splitlines() if "warning" in line]
+    assert len(warnings_) == 1 and "exceeds the rating" in warnings_[0] and "capped" in warnings_[0]

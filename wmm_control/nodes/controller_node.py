@@ -94,6 +94,9 @@ class ControllerNode(Node):
         order = actuator_order(desc, P["actuators"])
         self.actuators = [desc.actuators[i] for i in order]
         self.ctrl = make_controller(P, self.nominal)
+        note = desc.torque_rating_note(P["limits.torque"])
+        if note:
+            self.get_logger().warn(note)
         self._warm_up(P)
         self.mode = P["mode"]
         self._decoder = StateDecoder(desc)

@@ -226,12 +226,14 @@ def hot_loop_enabled() -> bool:
     return os.environ.get("WMM_HOT_LOOP", "1") != "0"
 
 
-def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> int:
+def run_main(name: str, factory: Callable[[], Node], args: list[str] | None, *,
+             spin: Callable[[SingleThreadedExecutor, list[Node]], int] | None = None) -> int:
     """Init rclpy with ``args``, build the node, spin until Ctrl-C, external shutdown or the node's
     ``finished`` future (if it has one) completes; always destroy the node and shut down.
 
     A node with a non-empty ``hot_subscriptions`` list is spun by a :class:`HotLoop` (with a
-    SingleThreadedExecutor for the rest), unless WMM_HOT_LOOP=0.
+    SingleThreadedExecutor for the rest), unless WMM_HOT_LOOP=0. ``factory`` may also return several nodes
+    (a composed stack), which ``spin(executor, nodes)`` then serves, returning the exit code.
 
     Before rclpy parses them, every ``--params-file`` of the ROS arguments passes the loader `wmm run` uses
     (:func:`wmm_control.config_loader.preflight`): a file it refuses ends the process with one line.
@@ -242,7 +244,7 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
     """
     exits.install()
     _NODE_PROCESS["own"] = True
-    node = executor = None
+    nodes, executor = [], None
     try:
         from rclpy.signals import SignalHandlerOptions
 
@@ -250,9 +252,17 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         if exits.requested():
             return 0
-        node = factory()
+        built = factory()
+        nodes = list(built) if isinstance(built, (tuple, list)) else [built]
         gc.collect()
         gc.freeze()  # the start-up objects (modules, model, numba) leave the collector: no long gen-2 pauses
+        if spin is not None:
+            executor = SingleThreadedExecutor()
+            for node in nodes:
+                executor.add_node(node)
+            code = spin(executor, nodes)
+            return 0 if exits.requested() else code
+        node = nodes[0]
         hot = list(getattr(node, "hot_subscriptions", None) or ()) if hot_loop_enabled() else []
         executor = SingleThreadedExecutor() if hot else make_executor()
         executor.add_node(node)
@@ -274,6 +284,6 @@ def run_main(name: str, factory: Callable[[], Node], args: list[str] | None) -> 
     finally:
         if executor is not None:
             executor.shutdown()
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

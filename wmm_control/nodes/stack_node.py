@@ -21,16 +21,11 @@ while the stepping thread ticks: a window or a parameter set is handed over as o
 
 from __future__ import annotations
 
-import gc
 import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
-from wmm_control.config_loader import preflight
-from wmm_control.errors import ConfigError, WmmError
+from wmm_control.errors import ConfigError
 from wmm_control.nodes import exits
-from wmm_control.nodes.spin import _NODE_PROCESS, SPIN_SLICE_S, HotLoop
+from wmm_control.nodes.spin import SPIN_SLICE_S, HotLoop, run_main
 
 __all__ = ["main", "build_stack", "NODE_NAMES"]
 
@@ -63,14 +58,16 @@ def build_stack(context=None, *, sim_class=None):
     return sim, reference, controller
 
 
-def _spin(executor, sim, controller) -> None:
-    """Serve the stack until the sim finishes, a stop request or a shutdown (module docstring)."""
+def _spin(executor, nodes) -> int:
+    """Serve the stack until the sim finishes, a stop request or a shutdown (module docstring); the sim's exit
+    code."""
+    controller, _, sim = nodes
     ctrl_subs = list(controller.hot_subscriptions)
     if sim.mode == "lockstep":
         loop = HotLoop(executor, [*sim.hot_subscriptions, *ctrl_subs])
         while sim.context.ok() and not sim.finished.done() and not exits.requested():
             loop.spin_until(sim.finished, timeout_s=SPIN_SLICE_S)
-        return
+        return int(sim.exit_code)
     loop = HotLoop(executor, ctrl_subs)  # realtime, before the start: the answer to t = 0 on this thread
     while sim.context.ok() and not sim.realtime_started.done() and not sim.finished.done() and not exits.requested():
         loop.spin_until(sim.realtime_started, timeout_s=SPIN_SLICE_S)
@@ -79,42 +76,19 @@ def _spin(executor, sim, controller) -> None:
     sim.composed_subscriptions = ctrl_subs
     while sim.context.ok() and not sim.finished.done() and not exits.requested():
         executor.spin_until_future_complete(sim.finished, timeout_sec=SPIN_SLICE_S)
+    return int(sim.exit_code)
 
 
 def main(args: list[str] | None = None, *, sim_class=None) -> int:
     """``ros2 run wmm_control stack_node --ros-args --params-file FILE``: exit code as the sim node's (0 after a
     normal end, SIGINT or SIGTERM; 1 on a plant error; 2 for a refused configuration, one line).
     Node-specific overrides take the node's name: ``-p wmm_sim:duration:=3.0``."""
-    exits.install()
-    _NODE_PROCESS["own"] = True  # the process is the stack's: process-wide scheduling (SCHED_FIFO) allowed
-    nodes, executor = [], None
-    try:
-        from rclpy.signals import SignalHandlerOptions
 
-        preflight(sys.argv if args is None else args)
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        if exits.requested():
-            return 0
+    def build():
         sim, reference, controller = build_stack(sim_class=sim_class)
-        nodes = [controller, reference, sim]
-        gc.collect()
-        gc.freeze()
-        executor = SingleThreadedExecutor()
-        for node in nodes:
-            executor.add_node(node)
-        _spin(executor, sim, controller)
-        return 0 if exits.requested() else int(sim.exit_code)
-    except WmmError as err:
-        print(f"stack_node: error: {err}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        return controller, reference, sim  # destroyed in this order: the sim last (its end-of-run handshake)
+
+    return run_main("stack_node", build, args, spin=_spin)
 
 
 if __name__ == "__main__":

@@ -46,6 +46,10 @@ def main(args: argparse.Namespace) -> int:
     overrides = scenario_overrides(args)
     scn = load_scenario(args.config, overrides)
     exp = build_experiment(scn, duration=args.duration)
+    for node in ("controller", "sim"):  # a limit above the robot file's ratings: the plant caps it (one line each)
+        note = exp.nominal.desc.torque_rating_note(float(getattr(scn, node)["limits.torque"]))
+        if note:
+            print(f"wmm run: warning: {node}.{note}", file=sys.stderr)
     ts, metrics = run(exp, progress=args.progress)
     save(out, ts, metrics)
     print(json.dumps({k: metrics[k] for k in ("ppf_violations", "ppf_min_margin", "rms_error_steady",

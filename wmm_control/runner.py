@@ -77,7 +77,10 @@ def build_experiment(scn: Scenario, duration: float | None = None) -> Experiment
 
 
 def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
-    """Run the closed loop; returns (timeseries dict of arrays, metrics dict)."""
+    """Run the closed loop; returns (timeseries dict of arrays, metrics dict).
+
+    ``progress``: True = a bar on stderr (tqdm; without it, lines as below), False = none, None = the bar when
+    stderr is a terminal, else a line on stdout per 10 % of sim time (as `wmm demo` prints them)."""
     N, p = exp.steps, exp.nominal.p
     plant, ctrl, traj = exp.plant, exp.controller, exp.trajectory
     nq = plant.q.size
@@ -86,7 +89,7 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
     ts["q"] = np.zeros((N, nq))
     ts["W_norm"], ts["V_norm"] = np.zeros(N), np.zeros(N)
     ts["alpha"] = np.zeros((N, exp.controller.state.alpha.size))
-    bar = _progress(N, progress)
+    bar = _progress(N, exp.plant.dt, progress)
     # the rows of the log, bound once (no dict look-ups in the loop)
     T_, Q_, V_, Y_, YD_, E_ = ts["t"], ts["q"], ts["v"], ts["y"], ts["y_d"], ts["e"]
     MU_, EPS_, Z_, TAU_, TAUC_ = ts["mu"], ts["eps"], ts["z"], ts["tau"], ts["tau_cmd"]
@@ -109,10 +112,11 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
         TAU_[k] = plant_step(tau)
         if not diag.ok and failure is None:
             failure = diag.failure
-        if bar is not None and k % 500 == 0:
-            bar.update(min(500, N - k))
+        if bar is not None and (k + 1) % 500 == 0:
+            bar.update(500)
     wall = time.perf_counter() - wall0
     if bar is not None:
+        bar.update(N % 500)
         bar.close()
     ctl = exp.scenario.controller
     extra = plant.extra_metrics() if hasattr(plant, "extra_metrics") else None
@@ -133,13 +137,32 @@ def save(out: Path, ts: dict, metrics: dict) -> None:
     write_file(out / "timeseries.npz", lambda f: np.savez(f, **ts))
 
 
-def _progress(total: int, enabled: bool | None):
-    if enabled is None:
-        enabled = sys.stderr.isatty()
-    if not enabled:
+class _ProgressLines:
+    """Progress without a terminal: one line on stdout each time the run passes another 10 % of its steps."""
+
+    def __init__(self, total: int, dt: float):
+        self.total, self.dt, self.done, self._next_tenth = total, dt, 0, 1
+
+    def update(self, n: int) -> None:
+        self.done += n
+        tenth = 10 * self.done // self.total if self.total else 10
+        if tenth >= self._next_tenth:
+            print(f"  sim time {self.done * self.dt:.1f} / {self.total * self.dt:.1f} s", flush=True)
+            self._next_tenth = tenth + 1
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, dt: float, enabled: bool | None):
+    """A progress bar (tqdm) or :class:`_ProgressLines` over ``total`` steps of ``dt`` [s], or None (off)."""
+    if enabled is False:
         return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    return tqdm(total=total, unit="step", unit_scale=True, desc="sim", leave=False)
+    if enabled or sys.stderr.isatty():
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            pass
+        else:
+            return tqdm(total=total, unit="step", unit_scale=True, desc="sim", leave=False)
+    return _ProgressLines(total, dt)

@@ -1,4 +1,5 @@
-"""A run (a bag, or the DIR of `wmm run`) → metrics.json of the `wmm run` schema + the paper's figures.
+"""A run (a bag, a folder holding one as ``bag/`` — `wmm demo`'s DIR —, or the DIR of `wmm run`) → metrics.json
+of the `wmm run` schema + the paper's figures; with a second run, the ratios of the two (compare_ratios.json).
 
 A bag carries its parameters (``custom_data``), so ``analyze(bag)`` needs nothing else; for a
 `wmm run` directory (metrics.json + timeseries.npz) the scenario is the one metrics.json names in config/,
@@ -19,6 +20,7 @@ import numpy as np
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.figures import comparison_figure, make_figures
 from wmm_control.bag.reader import read_bag
+from wmm_control.bag.summary import compare_ratios
 from wmm_control.errors import WmmError
 from wmm_control.metrics import compute_metrics
 from wmm_control.runner import TIMESERIES_KEYS
@@ -42,6 +44,7 @@ class Run:
     notes: list[str] = field(default_factory=list)
     counts: dict = field(default_factory=dict)
     problem: str | None = None  # why the run is not a complete one (analysed all the same), else None
+    ratios: dict | None = None  # with --compare: this run / the other (compare_ratios.json), else None
 
     @property
     def label(self) -> str:
@@ -99,9 +102,19 @@ def _holds_bag_files(path: Path) -> bool:
         return False
 
 
+def _bag_of(path: Path) -> Path:
+    """``path``/bag for a run folder that holds its bag there (`wmm demo`'s DIR, bags/sample_*: metadata.yaml or a
+    cut-off recording in bag/, no timeseries.npz beside it), else ``path``."""
+    inner = path / "bag"
+    if (path / "metadata.yaml").is_file() or (path / "timeseries.npz").is_file() or not inner.is_dir():
+        return path
+    return inner if (inner / "metadata.yaml").is_file() or _holds_bag_files(inner) else path
+
+
 def load_run(path: str | Path, *, config: str | None = None, overrides: list[str] = ()) -> Run:
-    """A bag folder (metadata.yaml), a `wmm run` folder (timeseries.npz) or a timeseries.npz file."""
-    path = Path(path)
+    """A bag folder (metadata.yaml), a folder holding one as bag/ (`wmm demo --out DIR`), a `wmm run` folder
+    (timeseries.npz) or a timeseries.npz file."""
+    path = _bag_of(Path(path))
     if (path / "metadata.yaml").is_file():
         given = load_scenario(config, list(overrides)) if config else None
         br = read_bag(path, scenario=given, overrides=list(overrides))
@@ -117,7 +130,8 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
                        f"`wmm bag repair {path}`")
     npz = path / "timeseries.npz" if path.is_dir() else path
     if npz.suffix != ".npz" or not npz.is_file():
-        raise BagError(f"{path}: neither a bag (metadata.yaml) nor a `wmm run` result (timeseries.npz)")
+        raise BagError(f"{path}: neither a bag (metadata.yaml), a folder holding one (bag/metadata.yaml) nor a "
+                       "`wmm run` result (timeseries.npz)")
     with np.load(npz) as data:
         ts = {k: data[k] for k in data.files}
     missing = [k for k in TIMESERIES_KEYS if k not in ts]
@@ -143,18 +157,25 @@ def analyze(path: str | Path, out: str | Path, *, compare: str | Path | None = N
             overrides: list[str] = (), figures: bool = True) -> tuple[Run, list[Path]]:
     """Write ``out``/metrics.json and ``out``/figures/*.png; returns the run and the figure paths.
 
-    With ``compare`` (a second bag or run), also ``out``/metrics_compare.json and Fig. 10.
+    With ``compare`` (a second bag or run, with the same outputs and actuators), also ``out``/metrics_compare.json
+    (its metrics), ``out``/compare_ratios.json (this run / that one: :func:`~wmm_control.bag.summary.compare_ratios`,
+    also in :attr:`Run.ratios`) and Fig. 10.
     """
     out = Path(out)
     run = load_run(path, config=config, overrides=overrides)
     other = load_run(compare, config=None) if compare else None
-    if other is not None and figures and other.outputs != run.outputs:
-        raise BagError(f"--compare: the runs have different outputs ({run.outputs} vs {other.outputs})")
+    if other is not None:
+        for names in ("outputs", "actuators"):
+            if getattr(run, names) != getattr(other, names):
+                raise BagError(f"--compare: the runs have different {names} ({getattr(run, names)} vs "
+                               f"{getattr(other, names)})")
+        run.ratios = compare_ratios(run.metrics, other.metrics)
     try:  # only now: a run that cannot be read leaves no (empty) output folder behind
         out.mkdir(parents=True, exist_ok=True)
         (out / "metrics.json").write_text(json.dumps(run.metrics, indent=2) + "\n")
         if other is not None:
             (out / "metrics_compare.json").write_text(json.dumps(other.metrics, indent=2) + "\n")
+            (out / "compare_ratios.json").write_text(json.dumps(run.ratios, indent=2) + "\n")
     except OSError as err:
         raise BagError(f"{out}: cannot write the results ({err.strerror or err})") from err
     paths: list[Path] = []

@@ -1,10 +1,24 @@
-"""The summary table `wmm analyze` and `wmm demo` print (from a metrics.json dict)."""
+"""The tables `wmm run`, `wmm analyze` and `wmm demo` print: the summary of one run (from a metrics.json dict)
+and, for ``wmm analyze A --compare B``, the ratios A / B (:func:`compare_ratios`, :func:`ratio_table`)."""
 
 from __future__ import annotations
 
+import math
+
 from wmm_control.bag.timeseries import LOOP_KEYS
 
-__all__ = ["summary_table"]
+__all__ = ["summary_table", "compare_ratios", "ratio_table", "SLIP_METRICS"]
+
+
+# The MuJoCo plant's wheel-slip metrics [m/s]: RMS over the control steps of the run, all wheels together
+# (wmm_sim/plant.py); 0 when the wheels obey the reduced model's constraints exactly.
+SLIP_METRICS = {
+    "lateral_slip_rms": "sideways: a conventional wheel's centre velocity across the wheel (no-sideslip constraint)",
+    "rolling_slip_rms": "along each wheel's heading: contact-point speed fᵀv − r ψ̇ (a wheel spins or skids)",
+}
+
+# The metrics the ratio table of ``--compare`` holds: two per output, one per actuator.
+RATIO_METRICS = ("rms_error_steady", "rms_error_transient", "max_abs_torque")
 
 
 def _unit(name: str) -> str:
@@ -33,7 +47,11 @@ def summary_table(m: dict) -> str:
                      f"{m['zero_effort_ticks']} states at zero effort, {100 * m['late_command_fraction']:.1f} % "
                      f"answered late or not at all; sim time {m['sim_time_s']:.3f} s of {m['scenario_duration_s']:g} s"
                      + ("" if m["complete"] else " — INCOMPLETE"))
-    extra = {k: v for k, v in m.items() if k not in _KEYS and k not in LOOP_KEYS}
+    slip = [k for k in SLIP_METRICS if k in m]
+    if slip:
+        lines.append("wheel slip, RMS over the run and all wheels [m/s] (0 = the wheels roll without slipping):")
+        lines += [f"  {k:<18}{m[k]:>11.3e}  {SLIP_METRICS[k]}" for k in slip]
+    extra = {k: v for k, v in m.items() if k not in _KEYS and k not in LOOP_KEYS and k not in SLIP_METRICS}
     if extra:
         lines.append(" · ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in extra.items()))
     return "\n".join(lines)
@@ -42,3 +60,42 @@ def summary_table(m: dict) -> str:
 _KEYS = {"scenario", "controller", "plant", "duration_s", "dt_s", "steps", "outputs", "actuators", "ppf_violations",
          "ppf_min_margin", "rms_error", "rms_error_transient", "rms_error_steady", "max_abs_error_steady",
          "max_abs_torque", "saturation_fraction", "finite", "wall_s", "realtime_factor"}
+
+
+def _ratio(num: float, den: float) -> float | None:
+    """num / den; None when den is 0 or either is not finite (no ratio to give)."""
+    if not (math.isfinite(num) and math.isfinite(den)) or den == 0.0:
+        return None
+    return num / den
+
+
+def compare_ratios(proposed: dict, compared: dict) -> dict:
+    """The ratios proposed / compared of two metrics.json dicts, element by element: ``rms_error_steady`` and
+    ``rms_error_transient`` per output, ``max_abs_torque`` per actuator (None where the compared value is 0 or
+    a value is not finite). The caller checks that both runs have the same outputs and actuators."""
+    ratios = {"proposed": {k: proposed.get(k) for k in ("scenario", "controller", "plant")},
+              "compared": {k: compared.get(k) for k in ("scenario", "controller", "plant")},
+              "outputs": list(proposed["outputs"]), "actuators": list(proposed["actuators"])}
+    for key in RATIO_METRICS:
+        ratios[key] = [_ratio(float(a), float(b)) for a, b in zip(proposed[key], compared[key])]
+    return ratios
+
+
+def _cell(x: float | None, width: int) -> str:
+    return f"{'–':>{width}}" if x is None else f"{x:>{width}.3f}"
+
+
+def ratio_table(ratios: dict) -> str:
+    """The table of :func:`compare_ratios`: RMS error ratios (steady state = last 25 %, transient = t < 10 s) per
+    output, max |τ| ratio per actuator; < 1 = the first run does better."""
+    p, c = ratios["proposed"], ratios["compared"]
+    lines = [f"ratios {p['controller']} ({p['scenario']}, {p['plant']}) / {c['controller']} ({c['scenario']}, "
+             f"{c['plant']}); < 1: the first run does better",
+             f"{'output':<18}{'RMS steady':>12}{'RMS t<10s':>12}"]
+    for j, name in enumerate(ratios["outputs"]):
+        steady, transient = ratios["rms_error_steady"][j], ratios["rms_error_transient"][j]
+        lines.append(f"{name:<18}{_cell(steady, 12)}{_cell(transient, 12)}")
+    lines.append(f"{'actuator':<18}{'max |τ|':>12}")
+    for j, name in enumerate(ratios["actuators"]):
+        lines.append(f"{name:<18}{_cell(ratios['max_abs_torque'][j], 12)}")
+    return "\n".join(lines)

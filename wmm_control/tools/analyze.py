@@ -1,5 +1,8 @@
 """`wmm analyze BAG --out DIR`: metrics.json (the schema of `wmm run`) + the paper's Figs 5-9 (PNG);
-with ``--compare BAG2``, Fig. 10. BAG may also be the DIR (or timeseries.npz) of a `wmm run`.
+with ``--compare BAG2``, Fig. 10, metrics_compare.json (BAG2's metrics) and compare_ratios.json (BAG / BAG2: RMS
+error steady and transient per output, max |τ| per actuator), printed as a table. BAG (and BAG2) may also be a
+folder holding the bag as bag/ (the DIR of `wmm demo`, bags/sample_paper_fig5_9_2s), or the DIR (or
+timeseries.npz) of a `wmm run`.
 
 Exit codes: 0 = analysed; 1 = analysed (metrics.json and figures written) but the bag's run is incomplete —
 its sim did not reach the scenario's duration (a locked-out or stopped run; one line on stderr says how far it
@@ -24,9 +27,13 @@ __all__ = ["add_arguments", "main"]
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of `wmm analyze`."""
-    p.add_argument("bag", help="bag folder, or a `wmm run` output folder / timeseries.npz")
-    p.add_argument("--compare", metavar="BAG2", help="a second run (e.g. controller (71)) for Fig. 10")
-    p.add_argument("--out", required=True, help="output folder: metrics.json, figures/*.png")
+    p.add_argument("bag", help="bag folder, a folder holding bag/ (`wmm demo --out`), or a `wmm run` output folder "
+                               "/ timeseries.npz")
+    p.add_argument("--compare", metavar="BAG2",
+                   help="a second run (e.g. controller (71)): Fig. 10 and the ratios BAG / BAG2")
+    p.add_argument("--out", required=True,
+                   help="output folder: metrics.json, figures/*.png (--compare: metrics_compare.json, "
+                        "compare_ratios.json)")
     p.add_argument("--config", help="scenario, when the bag does not carry its parameters")
     p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override a recorded parameter (repeatable)")
@@ -37,16 +44,21 @@ def main(args: argparse.Namespace) -> int:
     """Analyse; print the summary table and where the files are; 1 (with the reason) for an incomplete run, 3
     for a diverged one."""
     from wmm_control.bag.analysis import analyze
-    from wmm_control.bag.summary import summary_table
+    from wmm_control.bag.summary import ratio_table, summary_table
 
-    out = check_out_dir(args.out, files=("metrics.json", "metrics_compare.json"), dirs=("figures",))
+    out = check_out_dir(args.out, files=("metrics.json", "metrics_compare.json", "compare_ratios.json"),
+                        dirs=("figures",))
     with staged(out) as tmp:
         run, paths = analyze(args.bag, tmp, compare=args.compare, config=args.config, overrides=args.set,
                              figures=not args.no_figures)
     print(summary_table(run.metrics))
+    if run.ratios is not None:
+        print(f"\n{ratio_table(run.ratios)}")
     for note in run.notes:
         print(f"note: {note}")
-    print(f"wrote {out / 'metrics.json'}" + (f" and {len(paths)} figures in {out / 'figures'}" if paths else ""))
+    written = ["metrics.json"] + (["metrics_compare.json", "compare_ratios.json"] if run.ratios is not None else [])
+    print(f"wrote {', '.join(str(out / f) for f in written)}"
+          + (f" and {len(paths)} figures in {out / 'figures'}" if paths else ""))
     status = 0
     if run.metrics.get("diverged"):
         print(diverged_line("analyze", run.metrics, out / "metrics.json"), file=sys.stderr)

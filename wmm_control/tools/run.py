@@ -1,5 +1,10 @@
 """`wmm run`: the headless closed loop of one scenario → DIR/metrics.json and DIR/timeseries.npz.
 
+Prints the summary table of `wmm analyze` / `wmm demo` (:func:`wmm_control.bag.summary.summary_table`) and
+where the files went; progress: a bar on stderr when it is a terminal, else a line per 10 % of sim time before
+the table (as `wmm demo` prints them). With ``--json``, stdout is one JSON line of the headline metrics
+(:data:`JSON_KEYS`), for scripts, and nothing else (no progress lines; a bar on a terminal's stderr).
+
 Exit codes: 0 = run and written; 2 = the scenario or --out is unusable (one line on stderr, checked before the
 run: nothing runs, nothing is written); 3 = run and written, but the run diverged (metrics.json ``diverged``;
 one line on stderr says why).
@@ -11,14 +16,18 @@ import argparse
 import json
 import sys
 
+from wmm_control.bag.summary import summary_table
 from wmm_control.outputs import check_out_dir
 from wmm_control.runner import build_experiment, run, save
 from wmm_control.scenario import load_scenario
 from wmm_control.tools import scenario_overrides
 
-__all__ = ["add_arguments", "main", "DIVERGED_EXIT"]
+__all__ = ["add_arguments", "main", "DIVERGED_EXIT", "JSON_KEYS"]
 
 DIVERGED_EXIT = 3  # the exit code of `wmm run` and `wmm analyze` for a diverged run
+# The metrics.json entries `wmm run --json` prints (one line)
+JSON_KEYS = ("ppf_violations", "ppf_min_margin", "rms_error_steady", "max_abs_error_steady", "max_abs_torque", "finite",
+             "law_failures", "diverged", "realtime_factor")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,7 +40,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override one parameter, e.g. controller.gains.kp=[60.0,60.0,50.0,50.0] (repeatable)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar (default: when stderr is a terminal)")
+                   help="progress (default: a bar when stderr is a terminal, else a line per 10 %% of sim time; "
+                        "with --json, none then)")
+    p.add_argument("--json", action="store_true",
+                   help="print the headline metrics as one JSON line (for scripts) instead of the summary table")
 
 
 def diverged_line(command: str, metrics: dict, metrics_path) -> str:
@@ -41,7 +53,8 @@ def diverged_line(command: str, metrics: dict, metrics_path) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run and write the results; prints the metrics summary; 3 (with the reason) for a diverged run."""
+    """Run and write the results; prints the summary table (or, --json, the JSON line); 3 (with the reason) for a
+    diverged run."""
     out = check_out_dir(args.out, files=("metrics.json", "timeseries.npz"))
     overrides = scenario_overrides(args)
     scn = load_scenario(args.config, overrides)
@@ -50,12 +63,16 @@ def main(args: argparse.Namespace) -> int:
         note = exp.nominal.desc.torque_rating_note(float(getattr(scn, node)["limits.torque"]))
         if note:
             print(f"wmm run: warning: {node}.{note}", file=sys.stderr)
-    ts, metrics = run(exp, progress=args.progress)
+    progress = args.progress
+    if args.json and progress is None and not sys.stderr.isatty():
+        progress = False  # no progress lines in the JSON on stdout
+    ts, metrics = run(exp, progress=progress)
     save(out, ts, metrics)
-    print(json.dumps({k: metrics[k] for k in ("ppf_violations", "ppf_min_margin", "rms_error_steady",
-                                              "max_abs_error_steady", "max_abs_torque", "finite", "law_failures",
-                                              "diverged", "realtime_factor")}, indent=None))
-    print(f"wrote {out / 'metrics.json'} and {out / 'timeseries.npz'}")
+    if args.json:
+        print(json.dumps({k: metrics[k] for k in JSON_KEYS}, indent=None))
+    else:
+        print(summary_table(metrics))
+        print(f"wrote {out / 'metrics.json'} and {out / 'timeseries.npz'}")
     if metrics["diverged"]:
         print(diverged_line("run", metrics, out / "metrics.json"), file=sys.stderr)
         return DIVERGED_EXIT

@@ -61,7 +61,9 @@ def test_twenty_demos_under_load_lose_nothing(tmp_path, private_domain):
             if lost or missing:
                 failures.append(f"run {i}: wmm.lost {lost}, missing by the independent count {missing}")
             end = json.loads(custom["wmm.end_of_run"])
-            assert end["published"]["/clock"] == STEPS and end["missing"] == ""
+            pub = end["published"]  # (a re-offered state is published again: at least one per step)
+            assert set(pub) == {"/clock", "/joint_states", "/odom"} and pub["/clock"] == STEPS and end["missing"] == ""
+            assert pub["/joint_states"] == pub["/odom"] >= STEPS
             walls.append(float(custom["wmm.wall_s"]))
     finally:
         busy.kill()

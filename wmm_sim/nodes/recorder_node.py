@@ -64,6 +64,7 @@ from wmm_control.errors import ConfigError
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
 from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, SeqTracks
+from wmm_control.topics import canonical
 from wmm_control.scenario import nest
 
 __all__ = ["RecorderNode", "RECORDER_PARAMS", "main", "bag_name"]
@@ -336,6 +337,7 @@ class RecorderNode(Node):
             return {}
         out = {}
         for topic, n in end.published.items():
+            topic = canonical(topic)  # (an older sim announced the relative names)
             if topic not in self._record:
                 continue
             tracks = self._tracks.get(topic)

@@ -56,7 +56,7 @@ from wmm_control.nodes.spin import HotCallbackGroup, drain, run_main, set_realti
 from wmm_control.params import SCHEMAS
 from wmm_control.protocol import (END_ACK_TIMEOUT_S, END_OF_RUN_STATUS, START_SETTLE_S, EndOfRun, Partner,
                                   PendingState, Reason, log_due)
-from wmm_control.topics import publish_every
+from wmm_control.topics import canonical, publish_every
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.plants import make_plant
 
@@ -380,7 +380,8 @@ class SimNode(Node):
             return
         self._end_announced = True
         end = EndOfRun(self.mode, reason, self._last_state_ns,
-                       {qos.CLOCK: self._clock_seq, qos.JOINT_STATES: self._js_seq, qos.ODOM: self._js_seq})
+                       {canonical(qos.CLOCK): self._clock_seq, canonical(qos.JOINT_STATES): self._js_seq,
+                        canonical(qos.ODOM): self._js_seq})  # the root-namespace names, whatever the namespace
         msg = DiagnosticArray()
         set_stamp(msg.header.stamp, self.k * self.dt_ns)
         msg.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name=END_OF_RUN_STATUS, message=reason,

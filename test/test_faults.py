@@ -188,7 +188,8 @@ def test_unstable_plant_stops_the_run_with_a_clear_error_and_a_valid_bag(tmp_pat
     run = subprocess.run([WMM, "run", "--config", str(CONFIG), "--duration", "20", *sets, "--out",
                           str(tmp_path / "run")], capture_output=True, text=True, env=env, timeout=90)
     assert run.returncode == 2, run.stderr
-    assert "Traceback" not in run.stderr and "non-finite" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    errors = [line for line in run.stderr.splitlines() if "warning" not in line]  # (1e6 N m > the ratings: warned)
+    assert "Traceback" not in run.stderr and "non-finite" in run.stderr and len(errors) == 1, run.stderr
 
     out = tmp_path / "demo"
     demo = subprocess.run([WMM, "demo", "--config", str(CONFIG), "--duration", "20", "--no-figures", *sets,

@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import read_joint_command
+from wmm_control.nodes.cdr import JointStateReader, read_joint_command
 from wmm_control.nodes.controller_node import ControllerNode
 from wmm_control.nodes.messages import StateEncoder, reference_message
 from wmm_control.nodes.reference_node import ReferenceNode
@@ -207,5 +207,25 @@ def test_realtime_controller_zeroes_effort_on_stale_state(context):
         assert np.all(np.array(sim.commands[-5:]) == 0.0)
         assert sim.controller.events.get("stale_state", 0) > 0
         assert set(sim.stamps) == {0} and set(sim.echoes) == {sim.echo(0)}  # all answer the state of t = 0
+    finally:
+        sim.close()
+
+
+def test_realtime_internals_every_nth_tick(context):
+    """Realtime with ``internals_every: 3``: every tick answers its state with a command, and only ticks 0, 3,
+    6, … publish their internals (each stamped with the state that tick used)."""
+    sim = ScriptedSim(context, ["controller.mode=realtime", "controller.internals_every=3"])
+    reader, internals = JointStateReader(), []
+    sim.node.create_subscription(JointState, qos.INTERNALS, lambda buf: internals.append(reader.read(buf)[0]),
+                                 qos.INTERNALS_QOS, raw=True)
+    try:
+        for k in range(10):  # one state per millisecond of sim time, as the sim publishes them
+            sim.tick_clock(k * MS)
+            sim.send(k * MS)
+            assert sim.spin_until(lambda: len(sim.stamps) > k)
+        assert sim.spin_until(lambda: len(internals) >= 4)
+        sim.spin_until(lambda: False, 0.1)
+        assert sim.stamps == [k * MS for k in range(10)] and sim.controller.ticks == 10
+        assert internals == [0, 3 * MS, 6 * MS, 9 * MS]
     finally:
         sim.close()

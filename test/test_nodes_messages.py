@@ -14,9 +14,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from wmm_control.model.description import load_description
 from wmm_control.model.robot import build_robot
 from wmm_control.nodes import cdr
-from wmm_control.nodes.messages import (CommandDecoder, CommandEncoder, InternalsEncoder, StateDecoder,
-                                        StateEncoder, actuator_order, internal_names, joint_names,
-                                        read_reference, reference_message)
+from wmm_control.nodes.messages import (CommandDecoder, CommandEncoder, InternalsEncoder, JointCommandDecoder,
+                                        JointCommandEncoder, StateDecoder, StateEncoder, actuator_order,
+                                        internal_names, joint_names, read_reference, reference_message)
 from wmm_control.nodes.preview import PreviewWindow, hermite5
 from wmm_control.errors import ConfigError
 
@@ -165,6 +165,51 @@ def test_commands_follow_the_actuators_parameter(robot):
     assert dec.decode(b"\x00\x01\x00\x00\x05") == "command_malformed"
     with pytest.raises(ConfigError, match="actuators"):
         actuator_order(desc, ["wheel_right", "wheel_left", "arm_joint1"])
+
+
+def _joint_command(t_ns, frame_id, names, effort, position=()):
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 10**9)
+    msg.header.frame_id, msg.name, msg.effort, msg.position = frame_id, list(names), list(effort), list(position)
+    return serialize_message(msg)
+
+
+def test_joint_command_fast_path_decodes_as_the_full_parse(robot):
+    """The sim's JointCommandDecoder parses a layout once, then reads stamp, echo and effort at the known
+    offsets: every message of a stream (same layout, new values; then another layout: other names, order,
+    echo width, a position sequence; malformed and non-finite ones between them) decodes exactly as
+    read_joint_command and a fresh decoder (one that has seen nothing before) decode it."""
+    actuators = list(robot.desc.actuators)
+    order = actuator_order(robot.desc, list(reversed(actuators)))
+    enc = JointCommandEncoder(order, [actuators[i] for i in order])
+    stream = [enc.encode(k * 1_000_000, k + 1, np.arange(4.0) + k) for k in range(3)]
+    stream += [_joint_command(5, "7", actuators, [1.0, 2.0, 3.0, 4.0]),  # echo of another width
+               _joint_command(6, "8", actuators[::-1], [1.0, 2.0, 3.0, 4.0]),  # other order: mapped by name
+               _joint_command(7, "9", actuators[::-1], [5.0, 6.0, 7.0, 8.0]),  # fast path, other order
+               _joint_command(8, "9", actuators[::-1], [5.0, math.inf, 7.0, 8.0]),  # non-finite, fast path
+               _joint_command(9, "9", actuators, [1.0, 2.0, 3.0, 4.0], position=[0.0] * 4),
+               _joint_command(9, "9", ["a", "b", "c", "d"], [1.0, 2.0, 3.0, 4.0]),  # wrong names ...
+               _joint_command(10, "9", ["a", "b", "c", "d"], [1.0, 2.0, 3.0, 4.0]),  # ... on the fast path
+               _joint_command(11, "9", actuators[:3], [1.0, 2.0, 3.0]),  # wrong length
+               stream[0][:-3],  # truncated
+               stream[1], stream[2]]
+    bad = bytearray(stream[1])
+    bad[4:8] = (-1).to_bytes(4, "little", signed=True)  # sec < 0, same layout: the fast path's stamp check
+    stream.insert(3, bytes(bad))
+    reader = cdr.JointCommandReader()
+    assert [reader.read(buf)[3] for buf in (stream[0], stream[1], stream[4])] == [True, False, True]  # parsed once
+    dec = JointCommandDecoder(actuators)
+    for buf in stream:
+        fresh = JointCommandDecoder(actuators)
+        want = fresh.decode(buf)
+        assert dec.decode(buf) == want
+        if want is None:
+            t_ns, frame_id, names, effort = cdr.read_joint_command(buf)
+            assert dec.stamp_ns == fresh.stamp_ns == t_ns and dec.echo == fresh.echo == int(frame_id)
+            assert dec.tau.tolist() == fresh.tau.tolist() == [effort[names.index(a)] for a in actuators]
+    assert [JointCommandDecoder(actuators).decode(b) for b in stream[3:]] == \
+        ["bad_stamp", None, None, None, "command_nonfinite", None, "command_wrong_names", "command_wrong_names",
+         "command_wrong_length", "command_malformed", None, None]
 
 
 def test_internals_layout(robot):

@@ -61,7 +61,8 @@ CASES = {
 
 # Parameters of the node layer's protocol (v2) that the headless closed loop never reads: added after the
 # recordings, left out of the fingerprint so that the pre-optimisation recordings stay the reference.
-NODE_ONLY = {"wmm_sim": ("wait_for_controller", "reoffer_period", "viz_rate_hz"), "wmm_controller": ("command_array",)}
+NODE_ONLY = {"wmm_sim": ("wait_for_controller", "reoffer_period", "viz_rate_hz"),
+             "wmm_controller": ("command_array", "internals_every")}
 
 
 def _fingerprint(scn) -> str:

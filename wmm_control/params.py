@@ -113,6 +113,8 @@ CONTROLLER = [
        "with the latest state (must match the sim's mode)", choices=("lockstep", "realtime"), live=False),
     _p("command_array", BOOL, False, "also publish each command as std_msgs/Float64MultiArray on "
        "wmm_controller/commands (for ros2_control-style consumers; the sim uses it in realtime only)", live=False),
+    _p("internals_every", INT, 1, "realtime: publish wmm_controller/internals on every N-th tick only (1 = every "
+       "tick; lockstep always publishes every tick)", 1, 1000, live=False),
 ]
 
 SIM = [

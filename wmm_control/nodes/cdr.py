@@ -19,7 +19,7 @@ import struct
 import numpy as np
 
 __all__ = ["CdrError", "StampError", "read_odometry", "read_joint_state", "read_joint_command", "read_float64_array",
-           "JointStateReader", "decode_names", "JointStateWriter", "Float64ArrayWriter", "StateWriter"]
+           "JointStateReader", "JointCommandReader", "decode_names", "JointStateWriter", "Float64ArrayWriter", "StateWriter"]
 
 _HEAD = 4  # encapsulation header
 
@@ -117,19 +117,26 @@ def read_joint_state(buf) -> tuple[int, bytes, int, np.ndarray, np.ndarray]:
             np.frombuffer(buf, dtype=e + "f8", count=v_n, offset=v_off))
 
 
-def read_joint_command(buf) -> tuple[int, str, list[str], np.ndarray]:
-    """(stamp [ns], header.frame_id, names, effort) of a serialized sensor_msgs/JointState used as a command
-    (effort one entry per name; CdrError otherwise, StampError for a stamp that is no time)."""
-    t_ns, n0, n1, count, _, _, e, (f_off, f_n), (fr0, fr1) = _parse_joint_state(buf)
+def _parse_joint_command(buf) -> tuple[int, str, list[str], int, int, tuple[int, int], int]:
+    """(stamp [ns], header.frame_id, names, effort offset, effort length, (start, end) of frame_id, name list
+    start) of a serialized JointState used as a command; the checks of :func:`read_joint_command`."""
+    t_ns, n0, n1, count, _, _, e, (f_off, f_n), frame = _parse_joint_state(buf)
     if f_n != count:
         raise CdrError(f"effort must have one entry per name ({count}), got {f_n}")
     if e != "<":
         raise CdrError("big-endian JointState is not supported")
     try:
-        frame_id = bytes(buf[fr0:fr1]).decode()
+        frame_id = bytes(buf[frame[0]:frame[1]]).decode()
         names = decode_names(bytes(buf[n0:n1]))
     except (struct.error, UnicodeDecodeError) as err:
         raise CdrError(f"bad string ({err})") from err
+    return t_ns, frame_id, names, f_off, f_n, frame, n0
+
+
+def read_joint_command(buf) -> tuple[int, str, list[str], np.ndarray]:
+    """(stamp [ns], header.frame_id, names, effort) of a serialized sensor_msgs/JointState used as a command
+    (effort one entry per name; CdrError otherwise, StampError for a stamp that is no time)."""
+    t_ns, frame_id, names, f_off, f_n, _, _ = _parse_joint_command(buf)
     return t_ns, frame_id, names, np.frombuffer(buf, dtype="<f8", count=f_n, offset=f_off)
 
 
@@ -184,6 +191,40 @@ class JointStateReader:
         self._pos_fmt, self._vel_fmt = struct.Struct(f"<{p_n}d"), struct.Struct(f"<{v_n}d")
         self._pos_off, self._vel_off = p_off, v_off
         return t_ns, self._pos_fmt.unpack_from(buf, p_off), self._vel_fmt.unpack_from(buf, v_off), True
+
+
+class JointCommandReader:
+    """:func:`read_joint_command` with a fast path (as :class:`JointStateReader`): while a message has the same
+    size, encapsulation, frame_id length, name list and sequence lengths as the last one, only its stamp,
+    frame_id and effort are read, at the known offsets. ``names`` is the name list of the last message."""
+
+    def __init__(self):
+        self._size = -1
+        self._head = self._frame_len = self._key = b""
+        self._key0 = self._key1 = 0
+        self._frame = (0, 0)
+        self._effort = struct.Struct("<0d")
+        self._effort_off = 0
+        self.names: list[str] = []
+
+    def read(self, buf) -> tuple[int, str, tuple[float, ...], bool]:
+        """(stamp [ns], header.frame_id, effort, whether the layout changed: ``names`` then re-read); CdrError /
+        StampError as :func:`read_joint_command`."""
+        if len(buf) == self._size and buf[self._key0:self._key1] == self._key \
+                and buf[:_HEAD] == self._head and buf[_HEAD + 8:_HEAD + 12] == self._frame_len:
+            sec, nsec = struct.unpack_from("<iI", buf, _HEAD)
+            t_ns = _stamp_ns(sec, nsec)
+            try:
+                frame_id = bytes(buf[self._frame[0]:self._frame[1]]).decode()
+            except UnicodeDecodeError as err:
+                raise CdrError(f"bad string ({err})") from err
+            return t_ns, frame_id, self._effort.unpack_from(buf, self._effort_off), False
+        t_ns, frame_id, names, f_off, f_n, frame, n0 = _parse_joint_command(buf)
+        self.names = names
+        self._size, self._head, self._frame_len = len(buf), bytes(buf[:_HEAD]), bytes(buf[_HEAD + 8:_HEAD + 12])
+        self._key0, self._key1, self._key = n0, f_off, bytes(buf[n0:f_off])  # names and the sequence lengths
+        self._frame, self._effort, self._effort_off = frame, struct.Struct(f"<{f_n}d"), f_off
+        return t_ns, frame_id, self._effort.unpack_from(buf, f_off), True
 
 
 def decode_names(names: bytes) -> list[str]:

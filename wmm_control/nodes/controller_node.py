@@ -3,7 +3,8 @@
 State in (joint_states + odom of one stamp, :class:`~wmm_control.nodes.messages.StateDecoder`), the preview
 window in (reference), the stamped command out (wmm_controller/joint_commands, protocol v2: the stamp and the
 echo of the state answered; optionally also wmm_controller/commands as Float64MultiArray), plus
-wmm_controller/internals (one per tick) and /diagnostics (about 1 Hz). The rules for what is accepted are
+wmm_controller/internals (one per tick, after the command; realtime: every ``internals_every``-th tick) and
+/diagnostics (about 1 Hz). The rules for what is accepted are
 :mod:`wmm_control.protocol` (docs/protocol.md):
 
 - Only the sim it paired with: states from another writer are ``foreign_publisher``; a second /clock
@@ -114,10 +115,13 @@ class ControllerNode(Node):
         self._pending_ns: int | None = None  # a state waiting for the preview window (realtime: before the 1st tick)
         self._echo = 0  # the publication sequence number of the latest state's joint_states message
         self._answer_ns: int | None = None  # stamp of the state answered last, and its answer (None = zero)
-        self._answer_tau: np.ndarray | None = None
+        self._answer_tau: np.ndarray | None = None  # None, or _answer_buf (preallocated: no per-tick array)
+        self._answer_buf = np.zeros(desc.p)
+        self._internals_every = P["internals_every"] if P["mode"] == "realtime" else 1
         self._pending_params: dict | None = None
         self._last_tick_ns: int | None = None
-        self._e_last: np.ndarray | None = None
+        self._e_last: np.ndarray | None = None  # None, or _e_buf (the error of the last tick)
+        self._e_buf = np.zeros(len(self.outputs))
         self._t_last = 0.0
         self.ticks = 0
         self.law_failures = 0  # ticks whose τ_cmd came out non-finite (since start)
@@ -341,7 +345,9 @@ class ControllerNode(Node):
         if self._state_ns is None:
             return  # nothing received yet: the sim's watchdog holds zero effort
         t_ns = self._state_ns
-        age = self.get_clock().now().nanoseconds - t_ns
+        timer = self._sim_timer
+        now = timer.now_ns if timer is not None else self.get_clock().now().nanoseconds
+        age = now - t_ns
         self.stale = age > self.params.values["state_timeout"] * 1e9
         if self.ticks == 0 and (self.stale or not self._state_ok):
             return  # start-up: nothing until the law can run (the realtime sim waits for that answer)
@@ -363,8 +369,7 @@ class ControllerNode(Node):
             self._answer(t_ns, None)
             return
         self._pending_ns = None
-        now = self._sim_timer.now_ns if self._sim_timer is not None else None
-        if now is not None and now - t_ns > BEHIND_PERIODS * self._period_ns:
+        if timer is not None and now - t_ns > BEHIND_PERIODS * self._period_ns:
             self.behind += 1
             self.lag_max_ns = max(self.lag_max_ns, now - t_ns)
         self._tick(t_ns, ref)
@@ -392,16 +397,17 @@ class ControllerNode(Node):
             return
         if not diag.ok:
             self._law_failure(t_ns, diag)
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau).all():
             self._reject(Reason.LAW_NONFINITE)
             tau = None
-        self._answer(t_ns, tau)
-        if tau is not None:
+        self._answer(t_ns, tau)  # the command first: everything below is off the sim's critical path
+        if tau is not None and self.ticks % self._internals_every == 0:
             self._int_pub.publish(self._internals.encode(t_ns, ref[0], diag, tau, law_failures=self.law_failures))
         if self.ticks == 0 and np.any(diag.violated):
             self.get_logger().error("the initial error violates (17): the prescribed performance cannot hold")
         self.ticks += 1
-        self._e_last, self._t_last, self._last_tick_ns = diag.e.copy(), t_ns * 1e-9, t_ns
+        self._e_buf[:] = diag.e
+        self._e_last, self._t_last, self._last_tick_ns = self._e_buf, t_ns * 1e-9, t_ns
         self._stats.stop()
 
     def _law_failure(self, t_ns: int, diag) -> None:
@@ -417,7 +423,9 @@ class ControllerNode(Node):
     def _answer(self, t_ns: int, tau: np.ndarray | None) -> None:
         """Publish the command answering the state of t_ns (None = zero effort), echoing its sequence number."""
         self._answer_ns = t_ns
-        self._answer_tau = None if tau is None else np.array(tau, dtype=float)
+        if tau is not None:
+            self._answer_buf[:] = tau  # (a re-offer passes _answer_buf itself: a no-op copy)
+        self._answer_tau = None if tau is None else self._answer_buf
         self._cmd_pub.publish(self._command.encode(t_ns, self._echo, tau))
         if self._array_pub is not None:
             self._array_pub.publish(self._array.encode(tau))

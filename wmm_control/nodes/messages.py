@@ -37,8 +37,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wmm_control.errors import ConfigError
 from wmm_control.model.description import RobotDescription
-from wmm_control.nodes.cdr import (CdrError, Float64ArrayWriter, JointStateReader, JointStateWriter, StampError,
-                                   StateWriter, read_float64_array, read_joint_command, read_odometry)
+from wmm_control.nodes.cdr import (CdrError, Float64ArrayWriter, JointCommandReader, JointStateReader, JointStateWriter,
+                                   StampError, StateWriter, read_float64_array, read_odometry)
 from wmm_control.nodes.preview import PreviewWindow
 from wmm_control.protocol import ECHO_WIDTH, Reason, echo_of, stamp_ok
 
@@ -312,23 +312,32 @@ class JointCommandDecoder:
         self.tau = np.zeros(len(self.actuators))
         self.stamp_ns = 0
         self.echo: int | None = None
+        self._reader = JointCommandReader()  # the layout of the last message is parsed once (cdr fast path)
+        self._names_reason: Reason | None = Reason.COMMAND_MALFORMED  # the verdict on its name list ...
+        self._slot = np.zeros(0, dtype=int)  # ... and where each of its efforts goes in tau
 
     def decode(self, buf: bytes) -> Reason | None:
         """None when ``buf`` is a well-formed, finite command for exactly the sim's actuators."""
         try:
-            t_ns, frame_id, names, effort = read_joint_command(buf)
+            t_ns, frame_id, effort, renamed = self._reader.read(buf)
         except StampError:
             return Reason.BAD_STAMP
         except CdrError:
             return Reason.COMMAND_MALFORMED
-        if len(names) != len(self.actuators):
-            return Reason.COMMAND_WRONG_LENGTH
-        if sorted(names) != sorted(self.actuators):
-            return Reason.COMMAND_WRONG_NAMES
+        if renamed:
+            names = self._reader.names
+            if len(names) != len(self.actuators):
+                self._names_reason = Reason.COMMAND_WRONG_LENGTH
+            elif sorted(names) != sorted(self.actuators):
+                self._names_reason = Reason.COMMAND_WRONG_NAMES
+            else:
+                self._names_reason = None
+                self._slot = np.array([self._index[name] for name in names], dtype=int)
+        if self._names_reason is not None:
+            return self._names_reason
         if not all(math.isfinite(x) for x in effort):
             return Reason.COMMAND_NONFINITE
-        for name, value in zip(names, effort):
-            self.tau[self._index[name]] = value
+        self.tau[self._slot] = effort
         self.stamp_ns, self.echo = t_ns, echo_of(frame_id)
         return None
 

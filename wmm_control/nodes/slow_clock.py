@@ -159,7 +159,8 @@ class SimTimeTimer:
     t_(k-1)); it fires at the next /clock instead if the state never comes (the sim publishes states at a
     lower rate, or has stopped publishing them: the callback's stale check then applies). Sim time going
     back by more than a period, or to 0 (a reset), re-phases: the next time ticks at once. Use with
-    ``use_sim_time`` (the node clock must be ROS time); the node clock follows the newest time seen.
+    ``use_sim_time`` (the node clock must be ROS time); the node clock follows the newest time seen (set only
+    when that time changed: the /clock and the state of one step set it once).
     """
 
     def __init__(self, node: Node, period_ns: int, callback, *, callback_group=None,
@@ -171,6 +172,7 @@ class SimTimeTimer:
         self._callback = callback
         self._next_ns = 0
         self._last_ns: int | None = None
+        self._clock_ns: int | None = None  # the sim time the node clock was set to last
         self._deferred = False  # /clock made a tick due; waiting for its state
         self.ticks = 0
         self.skipped = 0  # ticks that fell between two firings (the timer fired late)
@@ -196,7 +198,9 @@ class SimTimeTimer:
                 return False
             self._next_ns, self._deferred = t_ns, False  # a reset: tick now, then every period from here
         self._last_ns = t_ns
-        _set_node_time(self._source, t_ns)
+        if t_ns != self._clock_ns:
+            self._clock_ns = t_ns
+            _set_node_time(self._source, t_ns)
         return True
 
     def _fire(self, t_ns: int) -> None:

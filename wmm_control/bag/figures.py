@@ -100,8 +100,12 @@ def fig5_xy(ts: dict, out: Path, *, desc=None, title: str = "") -> Path:
         ee = end_effector_xy(desc, q)
         ax.plot(ee[sl, 0], ee[sl, 1], color="tab:blue", lw=0.9, alpha=0.8, label="end effector")
     if np.all(np.isfinite(q[:, :2])):
-        ax.plot(q[sl, 0], q[sl, 1], color="0.55", lw=0.8, label="platform P_o")
-    ax.plot(y[0, 0], y[0, 1], "o", color="tab:red", ms=5, label="start")
+        ax.plot(q[sl, 0], q[sl, 1], color="tab:green", lw=0.9, label="platform P_o")
+        ax.plot(q[0, 0], q[0, 1], "s", color="tab:green", ms=5)
+    if ee is not None:
+        ax.plot(ee[0, 0], ee[0, 1], "^", color="tab:blue", ms=5)
+    ax.plot(y_d[0, 0], y_d[0, 1], "o", mfc="none", color="k", ms=6)
+    ax.plot(y[0, 0], y[0, 1], "o", color="tab:red", ms=5, label="start (markers: each path's)")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -115,7 +119,9 @@ def fig5_xy(ts: dict, out: Path, *, desc=None, title: str = "") -> Path:
         pts = np.vstack([y[z, :2], y_d[z, :2]])
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         pad = 0.1 * max(hi - lo) + 1e-3
-        ins = ax.inset_axes(_emptiest_box(np.vstack([y[sl, :2], y_d[sl, :2]])))
+        every = [y[sl, :2], y_d[sl, :2]] + ([ee[sl]] if ee is not None else []) + \
+            ([q[sl, :2]] if np.all(np.isfinite(q[:, :2])) else [])
+        ins = ax.inset_axes(_emptiest_box(np.vstack(every)))  # off every path, the platform's start included
         ins.plot(y_d[z, 0], y_d[z, 1], "k--", lw=1.0)
         ins.plot(y[z, 0], y[z, 1], color="tab:red", lw=1.0)
         if ee is not None:
@@ -124,7 +130,9 @@ def fig5_xy(ts: dict, out: Path, *, desc=None, title: str = "") -> Path:
         ins.set_ylim(lo[1] - pad, hi[1] + pad)
         ins.set_title(f"magnified: t ≤ {t_zoom:.3g} s", fontsize=7)
         ins.tick_params(labelsize=6)
-        ax.indicate_inset_zoom(ins, edgecolor="0.3")
+        for spine in ins.spines.values():
+            spine.set_edgecolor("tab:purple")
+        ax.indicate_inset_zoom(ins, edgecolor="tab:purple")
     path = out / FIGURES[0]
     fig.savefig(path, dpi=_DPI)
     return path
@@ -146,8 +154,9 @@ def fig6_errors(ts: dict, out: Path, *, outputs, a, b, title: str = "") -> Path:
             ax.plot(t[s], e[s, j], color="tab:red", lw=1.0, label=f"e_{j + 1}" if j == 0 else None)
             ax.set_ylabel(f"e_{j + 1} ({_label(outputs[j])}) [{_unit(outputs[j])}]", fontsize=8)
             ax.grid(True, alpha=0.3)
-            if c == 1 and len(rows):  # magnified onto the error (the band fills the view where wider)
-                lim = 1.3 * np.max(np.abs(e[rows, j])) + 1e-12
+            if c == 1 and len(rows):  # magnified onto the error, with the bounds at the window's end in view
+                end = rows[-1]
+                lim = 1.2 * max(np.max(np.abs(e[rows, j])), a[j] * mu[end, j], b[j] * mu[end, j]) + 1e-12
                 ax.set_ylim(-lim, lim)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
@@ -161,20 +170,34 @@ def fig6_errors(ts: dict, out: Path, *, outputs, a, b, title: str = "") -> Path:
 
 
 def _series(ts: dict, out: Path, name: str, keys, labels, units, suptitle: str, limit=None) -> Path:
+    """One panel per signal, its legend outside the axes (never over the curve's end). With ``limit`` (Fig. 8):
+    a second column magnified after the transient, where the saturation range would flatten the torques."""
     t = ts["t"]
     sl = _stride(len(t))
-    fig = _figure(8.0, 1.9 * len(keys) + 0.6)
-    axes = fig.subplots(len(keys), 1, squeeze=False, sharex=True)[:, 0]
-    for ax, (key, col), lab, unit in zip(axes, keys, labels, units):
+    cols = 2 if limit is not None else 1
+    fig = _figure(8.0 + 3.5 * (cols - 1), 1.9 * len(keys) + 0.6)
+    grid = fig.subplots(len(keys), cols, squeeze=False, sharex="col")
+    t_m = min(TRANSIENT_S, 0.5 * (t[-1] - t[0])) + t[0]
+    late = np.flatnonzero(t >= t_m)
+    for row, ((key, col), lab, unit) in zip(grid, zip(keys, labels, units)):
         val = ts[key] if col is None else ts[key][:, col]
+        ax = row[0]
         ax.plot(t[sl], val[sl], lw=1.0, label=lab)
         if limit is not None:
             ax.axhline(limit, color="0.4", ls=":", lw=0.9, label="saturation ±τ_max")
             ax.axhline(-limit, color="0.4", ls=":", lw=0.9)
         ax.set_ylabel(f"{lab} [{unit}]" if unit else lab, fontsize=8)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=7)
-    axes[-1].set_xlabel("t [s]")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=7, borderaxespad=0.3)
+        if cols == 2 and len(late):
+            zs = late[_stride(len(late))]
+            row[1].plot(t[zs], val[zs], lw=1.0)
+            row[1].grid(True, alpha=0.3)
+    if cols == 2:
+        grid[0, 0].set_title("whole run, with the saturation limit", fontsize=9)
+        grid[0, 1].set_title(f"magnified, t ≥ {t_m:.3g} s", fontsize=9)
+    for ax in grid[-1]:
+        ax.set_xlabel("t [s]")
     fig.suptitle(suptitle)
     path = out / name
     fig.savefig(path, dpi=_DPI)

@@ -76,11 +76,13 @@ class Counters(dict):
         return [(f"{prefix}/{k}", str(v)) for k, v in sorted(self.items())]
 
 
-def diagnostic_array(stamp, node: str, level: bytes, message: str, values: list[tuple[str, str]]) -> DiagnosticArray:
-    """One DiagnosticArray with the status ``<node>: loop`` (level: DiagnosticStatus.OK / WARN / ERROR)."""
+def diagnostic_array(stamp, node: str, level: bytes, message: str, values: list[tuple[str, str]], *,
+                     name: str | None = None) -> DiagnosticArray:
+    """One DiagnosticArray with the status ``<node>: loop`` (or ``name``; level: DiagnosticStatus.OK / WARN /
+    ERROR)."""
     msg = DiagnosticArray()
     msg.header.stamp = stamp
-    status = DiagnosticStatus(level=level, name=f"{node}: loop", message=message, hardware_id=node)
+    status = DiagnosticStatus(level=level, name=name or f"{node}: loop", message=message, hardware_id=node)
     status.values = [KeyValue(key=k, value=v) for k, v in values]
     msg.status = [status]
     return msg

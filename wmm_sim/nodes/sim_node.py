@@ -374,20 +374,16 @@ class SimNode(Node):
 
     def _announce_end(self, reason: str) -> None:
         """The end-of-run announcement on /diagnostics (protocol.EndOfRun: what a complete record holds), once."""
-        from diagnostic_msgs.msg import KeyValue
-
         if self._end_announced:
             return
         self._end_announced = True
         end = EndOfRun(self.mode, reason, self._last_state_ns,
                        {canonical(qos.CLOCK): self._clock_seq, canonical(qos.JOINT_STATES): self._js_seq,
                         canonical(qos.ODOM): self._js_seq})  # the root-namespace names, whatever the namespace
-        msg = DiagnosticArray()
-        set_stamp(msg.header.stamp, self.k * self.dt_ns)
-        msg.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name=END_OF_RUN_STATUS, message=reason,
-                                       hardware_id=NODE_NAME,
-                                       values=[KeyValue(key=k, value=v) for k, v in end.values()])]
-        self._diag_pub.publish(msg)
+        stamp = TimeMsg()
+        set_stamp(stamp, self.k * self.dt_ns)
+        self._diag_pub.publish(diagnostic_array(stamp, NODE_NAME, DiagnosticStatus.OK, reason, end.values(),
+                                                name=END_OF_RUN_STATUS))
 
     def _await_readers(self, timeout_s: float = END_ACK_TIMEOUT_S) -> None:
         """At the end: wait (bounded) until every reliable reader acknowledged the last states and clocks, so that a
@@ -431,18 +427,16 @@ class SimNode(Node):
         /diagnostics, values JSON-encoded (read by wmm_control.bag.reader; added by the bags engineer)."""
         import json
 
-        from diagnostic_msgs.msg import KeyValue
         from rclpy.duration import Duration
 
         extra = self.plant.extra_metrics() if hasattr(self.plant, "extra_metrics") else {}
         if not extra:
             return
-        msg = DiagnosticArray()
-        set_stamp(msg.header.stamp, self.k * self.dt_ns)
-        msg.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name=f"{NODE_NAME}: extra_metrics",
-                                       message="end of run", hardware_id=NODE_NAME,
-                                       values=[KeyValue(key=k, value=json.dumps(v)) for k, v in extra.items()])]
-        self._diag_pub.publish(msg)
+        stamp = TimeMsg()
+        set_stamp(stamp, self.k * self.dt_ns)
+        self._diag_pub.publish(diagnostic_array(stamp, NODE_NAME, DiagnosticStatus.OK, "end of run",
+                                                [(k, json.dumps(v)) for k, v in extra.items()],
+                                                name=f"{NODE_NAME}: extra_metrics"))
         self._diag_pub.wait_for_all_acked(Duration(seconds=2))
 
     def _on_joint_command(self, msg: bytes, info: dict | None) -> None:

@@ -125,11 +125,15 @@ def test_recorder_killed_mid_run_then_repaired(tmp_path, private_domain):
     r = subprocess.run([wmm, "bag", "repair", str(bag)], capture_output=True, text=True)
     assert r.returncode == 0 and "repaired" in r.stdout, r.stdout + r.stderr
     got, times = open_both(bag)
-    for topic in ("/clock", "/joint_states", "/odom", "/wmm_controller/internals"):
-        ts = sorted(set(times[topic]))
-        assert ts == [k * DT_NS for k in range(len(ts))], f"{topic}: a gap"
-        assert ts[-1] >= t_kill - 500_000_000, f"{topic}: ends at {ts[-1] * 1e-9:.3f} s, killed at {t_kill * 1e-9:.3f} s"
     custom = read_metadata(bag)["custom_data"]
+    # a sample DDS itself lost on the way (a transport drop whose repair came after the writer's history had moved
+    # on) is a loss the recorder counted and stored as it happened, never a gap the repair made
+    lost = json.loads(custom.get("wmm.lost", "{}"))
+    for topic in ("/clock", "/joint_states", "/odom", "/wmm_controller/internals"):
+        ks = sorted({t // DT_NS for t in times[topic]})
+        assert all(t % DT_NS == 0 for t in times[topic]) and ks[0] == 0
+        assert len(set(range(ks[-1] + 1)) - set(ks)) == lost.get(topic, 0), f"{topic}: a gap the recorder did not count"
+        assert ks[-1] * DT_NS >= t_kill - 500_000_000, f"{topic}: ends at {ks[-1] * 1e-3:.3f} s, killed at {t_kill * 1e-9:.3f} s"
     assert "repaired" in custom["wmm.repaired"] and custom["wmm.scenario"] == "killed"
     assert "wmm_controller" in custom.get("wmm.params", "")  # stored on the way, before the kill
     r = subprocess.run([wmm, "bag", "repair", str(bag)], capture_output=True, text=True)

@@ -272,6 +272,7 @@ class RecorderNode(Node):
         if gap:
             self.lost[topic] = self.lost.get(topic, 0) + gap
             self.get_logger().error(f"{topic}: {gap} message(s) lost before #{seq}")
+            self.bag.set_custom_data("wmm.lost", json.dumps(self.lost, sort_keys=True))  # on disk now (rare)
         if not partner:
             n = self.foreign[topic] = self.foreign.get(topic, 0) + 1
             if n & (n - 1) == 0:

@@ -21,7 +21,8 @@ Modes (parameter ``mode``):
   sleeps (an rclpy timer on the executor reached only ~830 Hz at 1 kHz on a loaded 2-core machine); that
   thread also takes the commands, at the start of each step (so a command's age is counted from the step
   that first saw it); the executor serves services, parameters and diagnostics, and one lock guards the
-  state the two threads share. A step more than ``REALTIME_MAX_LAG_PERIODS`` late drops the missed periods
+  state the two threads share (a wmm_sim.nodes.fair_lock.FairLock: between two steps the stepping thread lets
+  a waiting callback in first, so a loop that runs behind never starves them). A step more than ``REALTIME_MAX_LAG_PERIODS`` late drops the missed periods
   (counted as ``events/overruns``) instead of stepping back to back.
 
 Either mode stops after ``duration`` sim seconds (0 = never): no state is published after the last step,
@@ -49,6 +50,7 @@ from std_srvs.srv import SetBool, Trigger
 from wmm_control.errors import ConfigError, PlantError
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
+from wmm_sim.nodes.fair_lock import FairLock
 from wmm_control.nodes.graph import clock_error
 from wmm_control.nodes.messages import CommandDecoder, JointCommandDecoder, StateEncoder, actuator_order, set_stamp
 from wmm_control.nodes.ros_params import LiveParams
@@ -85,7 +87,7 @@ class SimNode(Node):
 
     def __init__(self, *, context=None, parameter_overrides=None):
         super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides)
-        self._lock = threading.RLock()  # realtime: stepping thread vs executor callbacks
+        self._lock = FairLock()  # realtime: stepping thread vs executor callbacks (fair to the callbacks)
         self.params = LiveParams(self, SCHEMAS[NODE_NAME], validate=self._validate,
                                  on_accepted=self._locked(self._apply))
         P = self.params.values
@@ -551,6 +553,7 @@ class SimNode(Node):
                         self.events.add("overruns")
                     deadline = time.monotonic_ns()
                 self._on_step_timer()
+                self._lock.yield_to_waiters()  # services, parameters, /diagnostics first (never starved)
                 deadline += period
         except Exception as err:  # noqa: BLE001 - shutdown races (context gone while publishing)
             if self.context.ok() and not self._stop.is_set():

@@ -23,6 +23,9 @@ SUBCOMMANDS = {
     "replay": "play a bag onto DDS with its timing",
     "bench": "performance figures as JSON",
     "bag": "bag maintenance: `wmm bag repair BAG` after a kill or crash",
+    "render": "an offscreen MuJoCo video (MP4 or GIF) of a run or a bag",
+    "sweep": "a campaign of headless runs over parameter ranges → results.csv + summary",
+    "tune": "an Optuna study of the gains and PPF parameters over a scenario set → best.yaml",
 }
 
 

@@ -8,7 +8,6 @@ and name the first non-finite signal of the first one.
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ from wmm_control.errors import ConfigError
 from wmm_control.metrics import compute_metrics
 from wmm_control.model.robot import RobotModel, build_robot
 from wmm_control.outputs import make_dir, write_file
+from wmm_control.progress import progress
 from wmm_control.reference import make_trajectory
 from wmm_control.scenario import Scenario
 from wmm_sim.plants import make_plant
@@ -137,32 +137,7 @@ def save(out: Path, ts: dict, metrics: dict) -> None:
     write_file(out / "timeseries.npz", lambda f: np.savez(f, **ts))
 
 
-class _ProgressLines:
-    """Progress without a terminal: one line on stdout each time the run passes another 10 % of its steps."""
-
-    def __init__(self, total: int, dt: float):
-        self.total, self.dt, self.done, self._next_tenth = total, dt, 0, 1
-
-    def update(self, n: int) -> None:
-        self.done += n
-        tenth = 10 * self.done // self.total if self.total else 10
-        if tenth >= self._next_tenth:
-            print(f"  sim time {self.done * self.dt:.1f} / {self.total * self.dt:.1f} s", flush=True)
-            self._next_tenth = tenth + 1
-
-    def close(self) -> None:
-        pass
-
-
 def _progress(total: int, dt: float, enabled: bool | None):
-    """A progress bar (tqdm) or :class:`_ProgressLines` over ``total`` steps of ``dt`` [s], or None (off)."""
-    if enabled is False:
-        return None
-    if enabled or sys.stderr.isatty():
-        try:
-            from tqdm import tqdm
-        except ImportError:
-            pass
-        else:
-            return tqdm(total=total, unit="step", unit_scale=True, desc="sim", leave=False)
-    return _ProgressLines(total, dt)
+    """A progress bar (tqdm) or progress lines over ``total`` steps of ``dt`` [s], or None (off)."""
+    return progress(total, enabled, line=lambda done, n: f"  sim time {done * dt:.1f} / {n * dt:.1f} s",
+                    unit="step", unit_scale=True, desc="sim")

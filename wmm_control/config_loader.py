@@ -38,7 +38,7 @@ import yaml
 from wmm_control.errors import ConfigError
 from wmm_control.params import SCHEMAS, ParamSpec, coerce
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_ITEMS", "SECTIONS", "Param", "ParamsFile", "read_text",
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_ITEMS", "SECTIONS", "Param", "ParamsFile", "read_text", "read_yaml",
            "read_params_file", "parse_value", "ros_scalar", "typed_section", "unknown_parameter", "params_files",
            "preflight"]
 
@@ -316,6 +316,13 @@ def _compose(text: str, name: str, *, numbered: bool = True) -> Any:
 
 
 # -- params files ---------------------------------------------------------------------------------------------
+def read_yaml(path: str | Path) -> Any:
+    """Another YAML file of this project (e.g. `wmm tune`'s scenario sets) read by the rules above: dicts, lists
+    and ROS-typed scalars, or a one-line ConfigError (None for an empty file)."""
+    doc = _compose(read_text(path), _text(path, 200))
+    return None if doc is _NOTHING else doc
+
+
 @dataclass(frozen=True)
 class Param:
     """One parameter of a section: its value (bool, int, float, str or a list of one of them) and line."""

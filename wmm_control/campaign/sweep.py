@@ -27,6 +27,7 @@ from wmm_control.scenario import load_scenario
 __all__ = ["SweepSpec", "run_sweep", "design", "run_seed", "SWEEP_FILES"]
 
 SWEEP_FILES = ("results.csv", "summary.json", "region.png")
+DEFAULT_SAMPLES = 16  # without --grid or --samples (every combination when each --vary is a set of values)
 NN_SEED = ("wmm_controller", "nn.seed")
 
 
@@ -67,8 +68,12 @@ def design(spec: SweepSpec) -> tuple[list[Dimension], list[tuple[Assignment, ...
         raise ConfigError(f"--vary {sorted(dup)[0]}: given twice")
     if spec.reseed and any((d.node, d.key) == NN_SEED for d in dims):
         raise ConfigError("--reseed draws controller.nn.seed: do not --vary it too")
-    points = grid_design(dims, spec.grid) if spec.grid is not None else \
-        sample_design(dims, spec.samples if spec.samples is not None else 16, spec.seed)
+    if spec.grid is None and spec.samples is None and all(d.choices for d in dims):
+        points = grid_design(dims, 2)  # only sets of values: every combination of them
+    elif spec.grid is not None:
+        points = grid_design(dims, spec.grid)
+    else:
+        points = sample_design(dims, spec.samples if spec.samples is not None else DEFAULT_SAMPLES, spec.seed)
     return dims, points, int(base.params["wmm_controller"]["nn.seed"])
 
 
@@ -108,7 +113,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, backend: str = "local", workers: in
     write_file(out / "results.csv", rows_to_csv(rows))
     summary = summarize(rows, labels, wall_s=wall, backend=backend, workers=runner.workers)
     summary.update({"config": str(spec.config), "set": list(spec.set_items), "vary": list(spec.vary),
-                    "grid": spec.grid, "samples": None if spec.grid is not None else (spec.samples or 16),
+                    "grid": spec.grid, "samples": spec.samples, "runs_designed": len(points),
                     "seed": spec.seed, "reseed": spec.reseed, "duration_s": spec.duration})
     write_file(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     lines = summary_lines(summary, rows, labels)

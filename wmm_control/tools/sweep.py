@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(repeatable)")
     design = p.add_mutually_exclusive_group()
     design.add_argument("--grid", type=int, metavar="K", help="K values per range (every combination)")
-    design.add_argument("--samples", type=int, metavar="N", help="N points of a Latin hypercube (default 16)")
+    design.add_argument("--samples", type=int, metavar="N", help="N points of a Latin hypercube (default 16; every combination when each --vary is a set A,B,...)")
     p.add_argument("--reseed", action="store_true", help="give each run its own controller nn.seed (from --seed)")
     p.add_argument("--plot", metavar="X,Y", help="the two varied parameters of region.png (default: the first two)")
 

@@ -57,8 +57,12 @@ def _processes_marked(marker: str) -> list[int]:
             continue
         try:
             with open(f"/proc/{entry}/environ", "rb") as f:
-                if want in f.read().split(b"\0"):
-                    pids.append(int(entry))
+                if want not in f.read().split(b"\0"):
+                    continue
+            with open(f"/proc/{entry}/cmdline", "rb") as f:
+                if b"multiprocessing.resource_tracker" in f.read():  # the test process' own helper (a local
+                    continue  # campaign's spawn pool): lives as long as pytest, joins no ROS graph
+            pids.append(int(entry))
         except OSError:
             continue
     return pids

@@ -22,6 +22,7 @@ import collections
 import concurrent.futures as cf
 import multiprocessing
 import os
+import socket
 import time
 from dataclasses import dataclass, field
 
@@ -158,8 +159,10 @@ class RayBackend:
     def __init__(self, workers: int):
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report leaves the machine
         address = os.environ.get("RAY_ADDRESS")
-        if not address:  # a local cluster on 127.0.0.1 only (read when ray is imported; else Ray takes the
-            os.environ.setdefault(LOOPBACK_ENV, "0")  # address of the default route: nothing leaves loopback)
+        if not address or address.rpartition(":")[0] in ("127.0.0.1", "localhost"):
+            # a cluster on 127.0.0.1 only (read when ray is imported; else Ray replaces 127.0.0.1 by the
+            # address of the default route): a local one, or one started with `ray start --head` on loopback
+            os.environ.setdefault(LOOPBACK_ENV, "0")
         try:
             import ray
         except ImportError as err:
@@ -169,6 +172,8 @@ class RayBackend:
         self._started = False
         if not ray.is_initialized():
             common = dict(log_to_driver=False, logging_level="ERROR", runtime_env={"env_vars": dict(WORKER_ENV)})
+            if address:
+                _probe(address)
             try:
                 if address:
                     ray.init(address=address, **common)
@@ -179,6 +184,8 @@ class RayBackend:
                 raise ConfigError(f"--backend ray: cannot start or join {where}: {' '.join(str(err).split())}") \
                     from None
             self._started = True
+        if address:  # a cluster's size is its CPUs (for the trials `wmm tune` keeps in flight, and the summary)
+            self.workers = max(1, int(ray.cluster_resources().get("CPU", workers)))
         self._remote = ray.remote(num_cpus=1, max_retries=1)(run_task)
         self._refs: list = []
 
@@ -203,6 +210,19 @@ class RayBackend:
         if self._started:
             self._ray.shutdown()
             self._started = False
+
+
+def _probe(address: str, timeout_s: float = 3.0) -> None:
+    """A HOST:PORT cluster address must accept a TCP connection within timeout_s (Ray itself retries for
+    minutes, printing warnings): ConfigError in one line otherwise. Other forms ("auto", "ray://…") are Ray's."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "/" in address:
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as err:
+        raise ConfigError(f"--backend ray: no Ray cluster answers at RAY_ADDRESS={address} "
+                          f"({err.strerror or err}); start one with `ray start --head` or unset RAY_ADDRESS") from None
 
 
 def make_backend(name: str, workers: int | None):

@@ -138,3 +138,31 @@ def test_infeasible_points_are_pruned_unsimulated_and_the_study_resumes(tmp_path
     from wmm_control.errors import ConfigError
     with pytest.raises(ConfigError, match="another duration"):
         run_tune(TuneSpec(**{**spec.__dict__, "duration": 0.4}), tmp_path, workers=1, show_progress=False)
+
+
+def test_a_local_ray_listens_on_loopback_only():
+    """The local cluster `--backend ray` starts binds every socket of its processes to 127.0.0.1."""
+    import shutil
+
+    from wmm_control.campaign.execute import RayBackend
+    if shutil.which("ss") is None:
+        pytest.skip("no `ss` (iproute2) to list the sockets")
+    backend = RayBackend(2)
+    try:
+        listing = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True, timeout=30).stdout
+    finally:
+        backend.close()
+    ray_lines = [line for line in listing.splitlines() if any(p in line for p in ("raylet", "gcs_server", "ray::"))]
+    assert ray_lines, listing
+    for line in ray_lines:
+        local = line.split()[3]  # State Recv-Q Send-Q Local:Port Peer:Port Process
+        assert local.startswith(("127.0.0.1:", "[::ffff:127.0.0.1]:")), line
+
+
+def test_a_ray_address_that_does_not_answer_is_one_line(tmp_path):
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "wmm_control.cli", *SWEEP[:-3], "--backend", "ray", "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120,
+                       env={**__import__("os").environ, "RAY_ADDRESS": "127.0.0.1:1"})
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "RAY_ADDRESS=127.0.0.1:1" in r.stderr, r.stderr
+    assert not out.exists()

@@ -7,10 +7,11 @@ magnitude. Rounding-level changes (a reordered sum, a fused product) stay around
 these scenarios (measured by perturbing q(0) by 1e-16); a wrong term or sign is O(1).
 
 A fixture also stores a fingerprint of its inputs (the scenario's parameters, the robot description and its
-inertial data): when a scenario or robot model is edited on purpose, the case is skipped with a message
-instead of failing, and the fixture is regenerated with
-``.venv/bin/python test/test_optimisation_regression.py --regenerate`` (a deliberate model change, recorded
-with code that passed this test before the change).
+inertial data): when a scenario or robot model is edited, the case fails with a message saying so (it used to
+skip, which let a new node-only parameter switch the goldens off unseen): a deliberate change regenerates the
+fixture in the same commit with ``.venv/bin/python test/test_optimisation_regression.py --regenerate``
+(recorded with code that passed this test before the change), and a new parameter the headless loop never
+reads goes into NODE_ONLY.
 """
 
 from __future__ import annotations
@@ -115,8 +116,9 @@ def test_trajectory_matches_the_recorded_golden_run(name):
     cfg, overrides, rtol = CASES[name]
     fp = _fingerprint(load_scenario(str(ROOT / cfg), overrides))
     if str(gold["fingerprint"]) != fp:
-        pytest.skip(f"{cfg} or its robot file changed since {path.name} was recorded: regenerate it "
-                    "(python test/test_optimisation_regression.py --regenerate)")
+        pytest.fail(f"{cfg}, its parameters or its robot file changed since {path.name} was recorded: a parameter "
+                    "the headless loop never reads goes into NODE_ONLY; a deliberate model change regenerates "
+                    "the fixture (python test/test_optimisation_regression.py --regenerate)")
     ts, _ = _simulate(name)
     for key in TIMESERIES_KEYS:
         ref, got = gold[key], ts[key]

@@ -18,7 +18,6 @@ error nothing is left behind and a file already at --out stays as it was.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -113,7 +112,9 @@ def _check_options(args: argparse.Namespace) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Render; print where the video went and how long it took."""
-    os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco (it reads MUJOCO_GL then)
+    from wmm_control.render.scene import import_mujoco
+
+    import_mujoco()  # MUJOCO_GL set (egl unless the user chose) before anything imports mujoco, which reads it then
     from wmm_control.bag.analysis import load_run
     from wmm_control.bag.errors import BagError
     from wmm_control.model.description import load_description

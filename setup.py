@@ -52,6 +52,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE_NAME}"]),
         (f"share/{PACKAGE_NAME}", ["package.xml"]),
         (f"share/{PACKAGE_NAME}/config", files("config/*.yaml")),
+        (f"share/{PACKAGE_NAME}/config/campaigns", files("config/campaigns/*.yaml")),
         (f"share/{PACKAGE_NAME}/models", files("wmm_sim/models/*")),
         (f"lib/{PACKAGE_NAME}", [f"scripts/{exe}" for exe in NODE_ENTRY_POINTS]),
     ],

@@ -60,7 +60,7 @@ DEFAULT_SPACE = (
     "controller.nn.gamma_v=0.1:20.0:log",      # Γ_V of (35)
     "controller.nn.kn=0.1:5.0:log",            # k_n of (52)
 )
-DEFAULT_SCENARIOS = "tune_scenarios.yaml"  # under config/
+DEFAULT_SCENARIOS = "config/campaigns/tune_scenarios.yaml"  # (config/*.yaml are params files only)
 TUNE_FILES = ("best.yaml", "report.json", "report.md")
 MAX_PROPOSALS_PER_TRIAL = 10
 STUDY_NAME = "wmm_tune"
@@ -92,9 +92,11 @@ class _Trial:
 
 def load_scenario_sets(path: str | Path, config: str, set_items) -> tuple[dict, dict]:
     """(scenario set, held-out set): name → tuple of --set items, each checked by loading it on the config."""
-    from wmm_control.scenario import resolve_config
+    from wmm_control.scenario import CONFIG_DIR
 
-    src = resolve_config(path)
+    src = Path(path)
+    if not src.exists() and (CONFIG_DIR / "campaigns" / src.name).is_file():  # the shipped sets, from anywhere
+        src = CONFIG_DIR / "campaigns" / src.name
     doc = read_yaml(src)
     if not isinstance(doc, dict) or not isinstance(doc.get("scenarios"), dict) or not doc["scenarios"]:
         raise ConfigError(f"{src}: expected a mapping 'scenarios:' of name: [--set items] (and 'held_out:')")

@@ -23,7 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_campaign_arguments(p)
     p.add_argument("--scenarios", default=DEFAULT_SCENARIOS,
                    help="scenario sets: 'scenarios:' (the objective) and 'held_out:' (the report), each name: "
-                        "[--set items] (default config/tune_scenarios.yaml)")
+                        "[--set items] (default config/campaigns/tune_scenarios.yaml)")
     p.add_argument("--trials", type=int, required=True, help="simulated trials in the study (in all, on resume)")
     p.add_argument("--vary", action="append", default=[], metavar="controller.PARAM=RANGE",
                    help="the search space instead of the default (" + "; ".join(DEFAULT_SPACE) + ")")

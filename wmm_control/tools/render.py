@@ -18,10 +18,10 @@ error nothing is left behind and a file already at --out stays as it was.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from wmm_control.outputs import OutputError, check_out_dir, staged
+from wmm_control.progress import progress
 
 __all__ = ["add_arguments", "main", "DEFAULT_FPS", "DEFAULT_WIDTH", "DEFAULT_HEIGHT"]
 
@@ -64,35 +64,10 @@ def check_out_file(path: str | Path) -> Path:
     return out
 
 
-class _ProgressLines:
-    """Progress without a terminal: one line on stdout each time another 10 % of the frames is done."""
-
-    def __init__(self, total: int):
-        self.total, self.done, self._next_tenth = total, 0, 1
-
-    def update(self, n: int) -> None:
-        self.done += n
-        tenth = 10 * self.done // self.total if self.total else 10
-        if tenth >= self._next_tenth:
-            print(f"  rendered {self.done} / {self.total} frames", flush=True)
-            self._next_tenth = tenth + 1
-
-    def close(self) -> None:
-        pass
-
-
 def _progress(total: int, enabled: bool | None):
-    """A tqdm bar on stderr, :class:`_ProgressLines`, or None (off)."""
-    if enabled is False:
-        return None
-    if enabled or sys.stderr.isatty():
-        try:
-            from tqdm import tqdm
-        except ImportError:
-            pass
-        else:
-            return tqdm(total=total, unit="frame", desc="render", leave=False)
-    return _ProgressLines(total)
+    """A tqdm bar on stderr, a line per 10 % of the frames on stdout, or None (off)."""
+    return progress(total, enabled, line=lambda done, n: f"  rendered {done} / {n} frames", unit="frame",
+                    desc="render")
 
 
 def _check_options(args: argparse.Namespace) -> None:

@@ -20,8 +20,10 @@ not. The context is created from it when a :class:`SceneRenderer` is, whatever i
 
 from __future__ import annotations
 
+import gc
 import math
 import os
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -136,18 +138,28 @@ def frame_view(points: np.ndarray, *, fovy: float, aspect: float, azimuth: float
 
 def _gl_context(backend: str, width: int, height: int):
     """An OpenGL context of ``backend`` made current, or a RenderError saying what to install."""
+    # A GLContext that fails half-way (mujoco.osmesa without libOSMesa) raises again in its __del__, which
+    # Python reports as "Exception ignored in ..." on stderr when the failed object goes: the report is silenced
+    # while it is built and collected.
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
     try:
-        if backend == "egl":
-            from mujoco.egl import GLContext
-        elif backend == "osmesa":
-            from mujoco.osmesa import GLContext
-        else:
-            from mujoco.glfw import GLContext
-        ctx = GLContext(width, height)
-        ctx.make_current()
-    except Exception as err:  # ImportError, OSError, RuntimeError, mujoco's FatalError: whatever the backend raises
-        raise _no_gl(backend, err) from err
-    return ctx
+        try:
+            if backend == "egl":
+                from mujoco.egl import GLContext
+            elif backend == "osmesa":
+                from mujoco.osmesa import GLContext
+            else:
+                from mujoco.glfw import GLContext
+            ctx = GLContext(width, height)
+            ctx.make_current()
+            return ctx
+        except Exception as err:  # ImportError, OSError, RuntimeError, FatalError: whatever the backend raises
+            refusal = _no_gl(backend, err)
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
+    raise refusal
 
 
 class SceneRenderer:

@@ -166,3 +166,18 @@ def test_a_ray_address_that_does_not_answer_is_one_line(tmp_path):
                        env={**__import__("os").environ, "RAY_ADDRESS": "127.0.0.1:1"})
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "RAY_ADDRESS=127.0.0.1:1" in r.stderr, r.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--seed", "-1"], "--seed -1"),
+    (["--min-margin", "0.7"], "--min-margin 0.7"),
+    (["--torque-weight", "nan"], "--torque-weight nan"),
+    (["--vary", "sim.payload.mass=0.0:1.0"], "controller parameters"),
+    (["--scenarios", "config/default.yaml"], "expected a mapping 'scenarios:'"),
+])
+def test_bad_tune_input_is_one_line_and_exit_2_nothing_written(tmp_path, extra, words):
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "wmm_control.cli", "tune", "--config", CONFIG, "--trials", "2",
+                        "--out", str(out), *extra], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and words in r.stderr, r.stderr
+    assert not out.exists()

@@ -260,6 +260,10 @@ def run_tune(spec: TuneSpec, out: Path, *, backend: str = "local", workers: int 
         raise ConfigError(f"--trials {spec.trials}: expected at least 1")
     if spec.duration is not None and not spec.duration > 0:
         raise ConfigError(f"--duration {spec.duration}: expected > 0 s")
+    if not 0 <= spec.seed < 2**32:
+        raise ConfigError(f"--seed {spec.seed}: expected 0 ≤ seed < 2³²")
+    if not (math.isfinite(spec.min_margin) and 0.0 <= spec.min_margin < 0.5):
+        raise ConfigError(f"--min-margin {spec.min_margin}: expected 0 ≤ margin < 0.5 (0.5 = the envelope's centre)")
     if not (spec.torque_weight >= 0 and math.isfinite(spec.torque_weight)):
         raise ConfigError(f"--torque-weight {spec.torque_weight}: expected a finite weight ≥ 0")
     base = load_scenario(spec.config, list(spec.set_items))

@@ -26,6 +26,7 @@ pytestmark = pytest.mark.timeout(900)
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 PLACEHOLDER = re.compile(r"^[A-Z][A-Z0-9_]*(\.\w+)?$")  # FILE, DIR, BAG, FILE.mp4, …
+COMMAND_WORDS = ("wmm", ".venv/bin/wmm", "ros2", "make", "source")
 SHORTEN = {"--duration": 1.0, "--trials": 2, "--grid": 2, "--samples": 2}  # value caps for the test runs
 
 
@@ -44,7 +45,7 @@ def _commands() -> list[str]:
             continue
         pending = ""
         line = re.split(r"\s+#\s", line, maxsplit=1)[0].strip()  # "cmd   # comment"
-        if line:
+        if line.split(" ", 1)[0] in COMMAND_WORDS:  # commands only (a layout block is prose in a code block)
             lines.append(line)
     return lines
 

@@ -119,3 +119,33 @@ def test_set_reads_numbers_as_ros_does():
     assert scn.sim["dt"] == 0.001 and scn.controller["nn.hidden"] == 10 and scn.sim["plant"] == "mujoco"
     with pytest.raises(ConfigError, match=r"duration: expected a double \(write 10\.0"):
         load_scenario(None, ["sim.duration=10"])
+
+
+
+def test_a_mujoco_gl_backend_that_cannot_load_is_one_line(monkeypatch):
+    """`import mujoco` loads the OpenGL backend MUJOCO_GL names (with PyOpenGL 3, MUJOCO_GL=osmesa without
+    libOSMesa raised AttributeError inside it): with MUJOCO_GL set, that failure is a one-line ModelError (a
+    WmmError: the CLI's exit 2) saying to unset it; without MUJOCO_GL the original error is not hidden."""
+    import builtins
+    import sys as _sys
+
+    from wmm_control.errors import ModelError
+    from wmm_control.model.description import import_mujoco
+
+    real_import = builtins.__import__
+
+    def failing(name, *args, **kw):
+        if name == "mujoco":
+            raise AttributeError("'NoneType' object has no attribute 'glGetError'")
+        return real_import(name, *args, **kw)
+
+    monkeypatch.delitem(_sys.modules, "mujoco", raising=False)
+    monkeypatch.setattr(builtins, "__import__", failing)
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    with pytest.raises(ModelError) as err:
+        import_mujoco()
+    text = str(err.value)
+    assert "\n" not in text and "MUJOCO_GL=osmesa" in text and "unset MUJOCO_GL" in text and "glGetError" in text
+    monkeypatch.delenv("MUJOCO_GL")
+    with pytest.raises(AttributeError):
+        import_mujoco()

@@ -25,6 +25,7 @@ chassis at the world origin.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,7 +34,7 @@ import numpy as np
 from wmm_control.errors import ModelError
 from wmm_control.model.platform import PlatformType, platform_type
 
-__all__ = ["Wheel", "RobotDescription", "load_description", "MODELS_DIR", "resolve_model_path", "sliding_residual"]
+__all__ = ["Wheel", "RobotDescription", "load_description", "import_mujoco", "MODELS_DIR", "resolve_model_path", "sliding_residual"]
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "wmm_sim" / "models"
 
@@ -127,9 +128,25 @@ def resolve_model_path(description: str | Path) -> Path:
     raise ModelError(f"robot file {description!s} not found (looked in . and {MODELS_DIR})")
 
 
+def import_mujoco():
+    """The mujoco module. ``import mujoco`` loads the OpenGL backend that MUJOCO_GL names (osmesa without
+    libOSMesa raises AttributeError inside it): that failure is a one-line ModelError, since simulating needs
+    no OpenGL at all."""
+    try:
+        import mujoco
+    except Exception as err:  # noqa: BLE001 - whatever the backend's loader raises
+        gl = os.environ.get("MUJOCO_GL")
+        if not gl:
+            raise
+        raise ModelError(f"MUJOCO_GL={gl}: mujoco cannot load that OpenGL backend ({type(err).__name__}: "
+                         f"{' '.join(str(err).split())}); unset MUJOCO_GL (simulating needs no OpenGL), or install "
+                         "its library (osmesa: libosmesa6; egl: libegl1 libgl1-mesa-dri)") from None
+    return mujoco
+
+
 def load_description(description: str | Path) -> RobotDescription:
     """Read a robot file into a RobotDescription, or raise ModelError saying what is missing."""
-    import mujoco
+    mujoco = import_mujoco()
 
     path = resolve_model_path(description)
     try:

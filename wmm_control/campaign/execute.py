@@ -97,10 +97,6 @@ def run_task(task: RunTask) -> RunResult:
                      metrics, rms_torque, time.perf_counter() - t0)
 
 
-def _worker_init() -> None:
-    os.environ.update(WORKER_ENV)
-
-
 class LocalBackend:
     """Runs on this machine: a pool of ``workers`` processes, or in this process when workers == 1."""
 
@@ -112,17 +108,11 @@ class LocalBackend:
         self._futures: set = set()
         self._inline: collections.deque = collections.deque()
         if workers > 1:
-            saved = {k: os.environ.get(k) for k in WORKER_ENV}
-            os.environ.update(WORKER_ENV)  # inherited by the spawned workers before they import numpy
-            try:
-                self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                                    initializer=_worker_init)
-            finally:
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
+            # The pool spawns its workers on the first submits, and a worker's numpy reads these as it is
+            # imported (before any initializer runs): they stay set in this process (unless the user set them).
+            for key, value in WORKER_ENV.items():
+                os.environ.setdefault(key, value)
+            self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
 
     def submit(self, task: RunTask) -> None:
         """Queue one run."""
@@ -140,7 +130,7 @@ class LocalBackend:
         if self._pool is None:
             return run_task(self._inline.popleft())
         done, _ = cf.wait(self._futures, return_when=cf.FIRST_COMPLETED)
-        fut = min(done, key=id)
+        fut = next(iter(done))
         self._futures.discard(fut)
         return fut.result()
 

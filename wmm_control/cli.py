@@ -12,7 +12,7 @@ import importlib
 import os
 import sys
 
-from wmm_control.errors import WmmError
+from wmm_control.errors import WmmError, one_line
 
 __all__ = ["main", "SUBCOMMANDS"]
 
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(mod.main(args) or 0)
     except WmmError as err:
-        print(f"wmm {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)  # one line, always
+        print(f"wmm {args.command}: error: {one_line(err)}", file=sys.stderr)  # one line, always
         return 2
     except KeyboardInterrupt:
         print(f"wmm {args.command}: interrupted", file=sys.stderr)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["WmmError", "ConfigError", "ModelError", "SingularityError", "PlantError", "ReferenceError_"]
+__all__ = ["one_line", "WmmError", "ConfigError", "ModelError", "SingularityError", "PlantError", "ReferenceError_"]
 
 
 class WmmError(Exception):
@@ -27,3 +27,8 @@ class PlantError(WmmError, RuntimeError):
 
 class ReferenceError_(WmmError, LookupError):
     """A reference (preview window) does not cover the requested time."""
+
+
+def one_line(err: BaseException) -> str:
+    """An error's text on one line (its whitespace runs, newlines included, made single spaces)."""
+    return " ".join(str(err).split())

@@ -52,7 +52,7 @@ from wmm_control.bag.timeseries import Streams, build_timeseries, suffixes
 from wmm_control.bag.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM,
                                     valid_clock_ns)
 from wmm_control.bag.writer import jazzy_typestore
-from wmm_control.errors import WmmError
+from wmm_control.errors import WmmError, one_line
 from wmm_control.params import SCHEMAS
 from wmm_control.scenario import Scenario, flatten, load_scenario, nest
 
@@ -116,7 +116,7 @@ def _yaml_problem(err: Exception) -> str:
     mark = getattr(err, "problem_mark", None)
     if isinstance(err, yaml.YAMLError) and mark is not None:
         return f"{getattr(err, 'problem', None) or 'not YAML'} at line {mark.line + 1}, column {mark.column + 1}"
-    return " ".join(str(err).split())
+    return one_line(err)
 
 
 def scenario_from_custom(custom: dict[str, str], path: Path, overrides: list[str] = ()) -> Scenario | None:

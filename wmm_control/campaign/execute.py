@@ -23,12 +23,11 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 import socket
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from wmm_control.errors import ConfigError, WmmError
+from wmm_control.errors import ConfigError, WmmError, one_line
 
 __all__ = ["RunTask", "RunResult", "run_task", "make_backend", "LocalBackend", "RayBackend", "BACKENDS",
            "WORKER_ENV", "TIMING_KEYS"]
@@ -57,14 +56,13 @@ class RunTask:
 @dataclass
 class RunResult:
     """What a run gave: ``status`` ok | diverged | infeasible | error, ``error`` (one line), ``metrics``
-    (metrics.json's dict, without TIMING_KEYS) and ``rms_torque`` (per actuator, applied τ), ``wall_s``."""
+    (metrics.json's dict, without TIMING_KEYS) and ``rms_torque`` (per actuator, applied τ)."""
 
     key: object
     status: str
     error: str = ""
     metrics: dict = field(default_factory=dict)
     rms_torque: list = field(default_factory=list)
-    wall_s: float = 0.0
 
 
 def build_task_scenario(task: RunTask):
@@ -80,21 +78,19 @@ def run_task(task: RunTask) -> RunResult:
     """Run one task (in a worker); never raises for a bad point: the result says what happened."""
     from wmm_control.runner import build_experiment, run
 
-    t0 = time.perf_counter()
     try:
         exp = build_experiment(build_task_scenario(task), duration=task.duration)
     except WmmError as err:
-        return RunResult(task.key, "infeasible", " ".join(str(err).split()), wall_s=time.perf_counter() - t0)
+        return RunResult(task.key, "infeasible", one_line(err))
     try:
         ts, metrics = run(exp, progress=False)
     except Exception as err:  # noqa: BLE001 - a row that says so, the campaign goes on
-        return RunResult(task.key, "error", f"{type(err).__name__}: {' '.join(str(err).split())}",
-                         wall_s=time.perf_counter() - t0)
+        return RunResult(task.key, "error", f"{type(err).__name__}: {one_line(err)}")
     rms_torque = np.sqrt(np.mean(np.asarray(ts["tau"], dtype=float) ** 2, axis=0)).tolist()
     metrics = {k: v for k, v in metrics.items() if k not in TIMING_KEYS}
     status = "diverged" if metrics.get("diverged") else "ok"
     return RunResult(task.key, status, metrics.get("diverged_reason", "") if status == "diverged" else "",
-                     metrics, rms_torque, time.perf_counter() - t0)
+                     metrics, rms_torque)
 
 
 class LocalBackend:
@@ -171,7 +167,7 @@ class RayBackend:
                     ray.init(num_cpus=workers, include_dashboard=False, **common)
             except Exception as err:  # noqa: BLE001 - one line: which cluster, why
                 where = f"the cluster at RAY_ADDRESS={address}" if address else "a local Ray"
-                raise ConfigError(f"--backend ray: cannot start or join {where}: {' '.join(str(err).split())}") \
+                raise ConfigError(f"--backend ray: cannot start or join {where}: {one_line(err)}") \
                     from None
             self._started = True
         if address:  # a cluster's size is its CPUs (for the trials `wmm tune` keeps in flight, and the summary)

@@ -60,6 +60,8 @@ def design(spec: SweepSpec) -> tuple[list[Dimension], list[tuple[Assignment, ...
         raise ConfigError("wmm sweep: --grid and --samples exclude each other")
     if not 0 <= spec.seed < 2**32:
         raise ConfigError(f"--seed {spec.seed}: expected 0 ≤ seed < 2³²")
+    if spec.duration is not None and not spec.duration > 0:
+        raise ConfigError(f"--duration {spec.duration}: expected > 0 s")
     base = load_scenario(spec.config, list(spec.set_items))
     dims = [parse_vary(v, base) for v in spec.vary]
     labels = [d.label for d in dims]

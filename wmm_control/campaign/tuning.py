@@ -41,7 +41,7 @@ import yaml
 from wmm_control.campaign.execute import RunTask, build_task_scenario, make_backend
 from wmm_control.campaign.space import ALL_ELEMENTS, Assignment, Dimension, parse_vary
 from wmm_control.config_loader import read_yaml
-from wmm_control.errors import ConfigError, WmmError
+from wmm_control.errors import ConfigError, WmmError, one_line
 from wmm_control.outputs import make_dir, write_file
 from wmm_control.progress import progress
 from wmm_control.scenario import load_scenario
@@ -191,7 +191,7 @@ def _infeasible(spec: TuneSpec, scenarios: dict, point) -> str | None:
         try:
             build_experiment(build_task_scenario(task), duration=spec.duration)
         except WmmError as err:
-            return f"{name}: {' '.join(str(err).split())}"
+            return f"{name}: {one_line(err)}"
     return None
 
 
@@ -232,7 +232,7 @@ def _open_study(spec: TuneSpec, out: Path, dims, scenarios):
         study = optuna.create_study(study_name=spec.study_name, storage=storage, direction="minimize",
                                     sampler=sampler, load_if_exists=True)
     except Exception as err:  # noqa: BLE001 - a storage Optuna cannot open: one line
-        raise ConfigError(f"--storage {storage}: {' '.join(str(err).split())}") from None
+        raise ConfigError(f"--storage {storage}: {one_line(err)}") from None
     identity = {"config": str(spec.config), "set": list(spec.set_items), "scenarios": {k: list(v) for k, v in
                 scenarios.items()}, "space": [d.label + ("" if d.choices else f"={d.low}:{d.high}") for d in dims],
                 "duration": spec.duration, "torque_weight": spec.torque_weight,

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wmm_control.errors import ModelError
+from wmm_control.errors import ModelError, one_line
 from wmm_control.model.platform import PlatformType, platform_type
 
 __all__ = ["Wheel", "RobotDescription", "load_description", "import_mujoco", "MODELS_DIR", "resolve_model_path", "sliding_residual"]
@@ -139,7 +139,7 @@ def import_mujoco():
         if not gl:
             raise
         raise ModelError(f"MUJOCO_GL={gl}: mujoco cannot load that OpenGL backend ({type(err).__name__}: "
-                         f"{' '.join(str(err).split())}); unset MUJOCO_GL (simulating needs no OpenGL), or install "
+                         f"{one_line(err)}); unset MUJOCO_GL (simulating needs no OpenGL), or install "
                          "its library (osmesa: libosmesa6; egl: libegl1 libgl1-mesa-dri)") from None
     return mujoco
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wmm_control.errors import one_line
 from wmm_control.render.errors import RenderError
 from wmm_control.render.frames import Clip
 from wmm_control.render.overlay import TextOverlay
@@ -84,7 +85,7 @@ class VideoWriter:
             try:
                 gen.close()
             except (OSError, RuntimeError) as err:
-                raise RenderError(f"{self.path}: ffmpeg failed ({' '.join(str(err).split())[:200]})") from err
+                raise RenderError(f"{self.path}: ffmpeg failed ({one_line(err)[:200]})") from err
         elif self._proc is not None:
             proc, self._proc = self._proc, None
             proc.stdin.close()

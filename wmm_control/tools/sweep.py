@@ -51,8 +51,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     """Run the sweep; print its summary; 1 when a run failed unexpectedly."""
     out = check_out_dir(args.out, files=SWEEP_FILES)
-    if args.duration is not None and not args.duration > 0:
-        raise ConfigError(f"--duration {args.duration}: expected > 0 s")
     axes = None
     if args.plot:
         axes = tuple(x.strip() for x in args.plot.split(","))

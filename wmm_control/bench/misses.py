@@ -15,7 +15,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["RT_WARMUP_S", "MISS_LIMIT", "period_stats", "sustainable_rate_hz"]
+__all__ = ["RT_WARMUP_S", "MISS_LIMIT", "period_stats", "answer_latency_us", "sustainable_rate_hz"]
 
 RT_WARMUP_S = 1.0  # [s, wall] left out at the start of every realtime recording
 MISS_LIMIT = 0.01  # a rate is sustainable when at most this fraction of its periods is missed
@@ -57,6 +57,26 @@ def period_stats(wall: np.ndarray, fresh: np.ndarray, dt: float, *, warmup_s: fl
             "period_mean_us": float(np.mean(periods) * 1e6),
             "achieved_rate_hz": float((keep.sum() - 1) / (kept[-1] - kept[0])),
             "measured_s": float(kept[-1] - kept[0])}
+
+
+def answer_latency_us(published: np.ndarray, taken: np.ndarray, fresh: np.ndarray, *,
+                      warmup_s: float = RT_WARMUP_S) -> dict:
+    """Percentiles (50, 90, 99) [µs] of the time from a state's publication to the arrival of the command the
+    next step applied, over the steps that applied a new command (``fresh``), the first ``warmup_s`` left
+    out: the round trip through the controller, which must fit in one period.
+
+    ``published[k]``: when the state of step k was published; ``taken[k]``: when the command step k applied
+    arrived (monotonic seconds, NaN before any command).
+    """
+    published, taken = np.asarray(published, dtype=float), np.asarray(taken, dtype=float)
+    fresh = np.asarray(fresh, dtype=bool)
+    keep = (published - published[0] >= warmup_s)[1:] & fresh[1:]
+    lat = (taken[1:] - published[:-1])[keep]
+    lat = lat[np.isfinite(lat)] * 1e6
+    if lat.size == 0:
+        return {"p50": None, "p90": None, "p99": None, "n": 0}
+    p50, p90, p99 = np.percentile(lat, [50, 90, 99])
+    return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "n": int(lat.size)}
 
 
 def sustainable_rate_hz(measure: Callable[[float], dict], rates_hz: Sequence[float], *,

@@ -1,8 +1,11 @@
 """The sim node with a recorder of its realtime steps, for :func:`wmm_control.bench.dds.realtime_miss_fraction`.
 
-Per realtime step: the wall time (perf_counter) and whether a new command arrived since the previous step
-(the stepping thread takes the commands at the start of each step: "new" = taken by this step; a missed period
-as :mod:`wmm_control.bench.misses` defines it). Written to ``$WMM_BENCH_RT_OUT`` (npz: wall, fresh, dt) at the
+Per realtime step: the wall time (perf_counter) of its publication at its deadline and whether the step applied
+a command that arrived after the previous step (``SimNode.step_fresh``; a step taken ahead on the answer to the
+state before it is one; a missed period as :mod:`wmm_control.bench.misses` defines it is one that is not). Also the monotonic times of each
+publication and of the arrival of the command each step applied, for the answer latency
+(:func:`wmm_control.bench.misses.answer_latency_us`). Written to ``$WMM_BENCH_RT_OUT`` (npz: wall, fresh, dt,
+published, taken) at the
 last step, before the sim's end-of-run handshake. Run as
 ``python -m wmm_control.bench.rt_sim --ros-args --params-file FILE`` (what sim_node takes).
 """
@@ -22,26 +25,31 @@ __all__ = ["RecordingSimNode", "main"]
 
 
 class RecordingSimNode(SimNode):
-    """SimNode that logs (wall time, new command since the last step) for every realtime step."""
+    """SimNode that logs (wall time of its publication, new command since the step before) for every realtime
+    step."""
 
     def __init__(self, **kw):
         super().__init__(**kw)
         n = (self.steps or 600_000) + 16
         self._rt_wall = np.zeros(n)
         self._rt_fresh = np.zeros(n, dtype=bool)
+        self._rt_pub = np.zeros(n)  # monotonic time of the publication
+        self._rt_taken = np.full(n, np.nan)  # monotonic time the step's command was taken (its arrival)
         self._rt_n = 0
-        self._rt_prev = None  # monotonic time of the previous step
+        self._rt_step_taken = np.nan
 
     def _step_realtime(self) -> None:
-        if self._rt_n < self._rt_wall.size:
-            now = time.monotonic()
-            cmd = self._cmd_wall  # when the newest command was taken (this step's drain, or earlier)
-            prev = self._rt_prev
-            self._rt_fresh[self._rt_n] = cmd is not None and (prev is None or cmd > prev)
-            self._rt_wall[self._rt_n] = time.perf_counter()
-            self._rt_n += 1
-            self._rt_prev = now
+        self._rt_step_taken = np.nan if self._cmd_wall is None else self._cmd_wall
         super()._step_realtime()
+
+    def _publish_ahead(self) -> None:
+        if self._ahead is not None and self._rt_n < self._rt_wall.size:
+            self._rt_fresh[self._rt_n] = self.step_fresh  # (the step being published took a new command)
+            self._rt_wall[self._rt_n] = time.perf_counter()
+            self._rt_taken[self._rt_n] = self._rt_step_taken
+            self._rt_pub[self._rt_n] = time.monotonic()
+            self._rt_n += 1
+        super()._publish_ahead()
 
     def _finish(self) -> None:
         path = os.environ.get("WMM_BENCH_RT_OUT")
@@ -49,7 +57,8 @@ class RecordingSimNode(SimNode):
             n, out = self._rt_n, Path(path)
             tmp = out.with_name(out.name + ".part")
             with tmp.open("wb") as f:
-                np.savez(f, wall=self._rt_wall[:n], fresh=self._rt_fresh[:n], dt=self.plant.dt)
+                np.savez(f, wall=self._rt_wall[:n], fresh=self._rt_fresh[:n], dt=self.plant.dt,
+                         published=self._rt_pub[:n], taken=self._rt_taken[:n])
             os.replace(tmp, out)  # whole or absent
         super()._finish()
 

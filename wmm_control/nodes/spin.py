@@ -41,7 +41,7 @@ from wmm_control.config_loader import preflight
 from wmm_control.errors import WmmError
 from wmm_control.nodes import exits
 
-__all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "drain", "hot_loop_enabled", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
+__all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "SubscriptionWait", "drain", "hot_loop_enabled", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
 
 SPIN_SLICE_S = 0.1  # [s] spin in slices, checking for shutdown and stop requests (SIGINT, SIGTERM) in between
 HOT_SLICE_S = 0.02  # [s, wall] hot loop: the executor serves the node's other entities at least this often
@@ -107,6 +107,24 @@ def drain(subscription: Subscription, limit: int = 10_000) -> int:
     return n
 
 
+class SubscriptionWait:
+    """Block until one of ``subscriptions`` has a message waiting, or a timeout: one rclpy wait set of those
+    subscriptions alone, built once (the hot loop's wait, and the realtime sim's stepping thread waiting for the
+    command that answers its state). The caller keeps the subscriptions' handles alive while it waits."""
+
+    def __init__(self, subscriptions: Sequence[Subscription], context: Context) -> None:
+        self._subs = list(subscriptions)
+        self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, context.handle)
+
+    def wait(self, timeout_ns: int) -> None:
+        """Return when a message is waiting on one of the subscriptions, or after ``timeout_ns`` (>= 0)."""
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for sub in self._subs:
+            wait_set.add_subscription(sub.handle)
+        wait_set.wait(max(int(timeout_ns), 0))
+
+
 class HotLoop:
     """Spin ``executor`` (holding the node) with ``subscriptions`` served from a wait set of their own.
 
@@ -159,7 +177,7 @@ class HotLoop:
                     takes.append(_dispatcher(sub))
             except InvalidHandle:  # destroyed meanwhile (shutdown)
                 raise ExternalShutdownException() from None
-            wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, ctx.handle)
+            waiter = SubscriptionWait(subs, ctx)
             next_slice = clock()
             while not future.done():
                 took = False
@@ -184,13 +202,10 @@ class HotLoop:
                     break
                 if took or future.done():
                     continue
-                wait_set.clear_entities()
-                for sub in subs:
-                    wait_set.add_subscription(sub.handle)
                 until = next_slice if end is None else min(next_slice, end)
                 self.waits += 1
                 try:
-                    wait_set.wait(max(until - now, 0))
+                    waiter.wait(until - now)
                 except Exception:  # noqa: BLE001 - the context went away during the wait
                     if ctx.ok():
                         raise

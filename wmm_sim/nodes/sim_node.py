@@ -15,15 +15,22 @@ Modes (parameter ``mode``):
   refused, counted and never consumed. While it waits, the state is offered again every ``reoffer_period``
   (a restarted controller picks the run up). No timer or sleep is on the stepping path: the run is
   deterministic and as fast as the loop allows.
-- ``realtime``: once a controller answered the state of t = 0 (``wait_for_controller``), step at 1/dt of
-  wall time with the newest command, or zero effort when that command is older than ``command_timeout``
-  (the watchdog, reported in /diagnostics). The steps run on a thread of their own with absolute-deadline
-  sleeps (an rclpy timer on the executor reached only ~830 Hz at 1 kHz on a loaded 2-core machine); that
-  thread also takes the commands, at the start of each step (so a command's age is counted from the step
-  that first saw it); the executor serves services, parameters and diagnostics, and one lock guards the
-  state the two threads share (a wmm_sim.nodes.fair_lock.FairLock: between two steps the stepping thread lets
-  a waiting callback in first, so a loop that runs behind never starves them). A step more than ``REALTIME_MAX_LAG_PERIODS`` late drops the missed periods
-  (counted as ``events/overruns``) instead of stepping back to back.
+- ``realtime``: once a controller answered the state of t = 0 (``wait_for_controller``), sim time follows
+  wall time: the state of t_k is published at the deadline t_0 + k dt of the monotonic clock, and the step
+  from t_k to t_{k+1} applies the newest command, or zero effort when that command is older than
+  ``command_timeout`` (the watchdog, reported in /diagnostics). The steps run on a thread of their own with
+  absolute-deadline sleeps (an rclpy timer on the executor reached only ~830 Hz at 1 kHz on a loaded 2-core
+  machine). That thread also takes the commands itself (so a command's age is counted from the step that
+  first saw it), and **steps ahead**: as soon as the stamped command that answers the state just published
+  arrives, it steps the plant and encodes the next state, which then waits for its deadline; without that
+  answer by the deadline (a missed period, counted as ``events/missed_periods``; or an unstamped
+  Float64MultiArray command) it steps at the deadline with the newest command. Either way the step applies
+  the command over [t_k, t_{k+1}], as lockstep does; stepping ahead only takes the plant's step and the
+  encoding off the path between a state and its answer, which must fit in one period. The executor serves
+  services, parameters and diagnostics, and one lock guards the state the two threads share (a
+  wmm_sim.nodes.fair_lock.FairLock: between two steps the stepping thread lets a waiting callback in first,
+  so a loop that runs behind never starves them). A step more than ``REALTIME_MAX_LAG_PERIODS`` late drops
+  the missed periods (counted as ``events/overruns``) instead of stepping back to back.
 
 Either mode stops after ``duration`` sim seconds (0 = never): no state is published after the last step,
 and the process exits. Time stamps are sim time, t_k = k dt (integer nanoseconds).
@@ -54,7 +61,7 @@ from wmm_sim.nodes.fair_lock import FairLock
 from wmm_control.nodes.graph import clock_error
 from wmm_control.nodes.messages import CommandDecoder, JointCommandDecoder, StateEncoder, actuator_order, set_stamp
 from wmm_control.nodes.ros_params import LiveParams
-from wmm_control.nodes.spin import HotCallbackGroup, drain, run_main, set_realtime_priority
+from wmm_control.nodes.spin import HotCallbackGroup, SubscriptionWait, drain, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
 from wmm_control.protocol import (END_ACK_TIMEOUT_S, END_OF_RUN_STATUS, START_SETTLE_S, EndOfRun, Partner,
                                   PendingState, Reason, log_due)
@@ -155,8 +162,14 @@ class SimNode(Node):
         self._held: np.ndarray | None = None  # lockstep: the command for state k, held while paused
         self._step_budget = 0  # lockstep: steps granted by ~/step while paused
         self._tau_applied: np.ndarray | None = None
-        self._cmd = np.zeros(desc.p)  # realtime: newest command and its arrival [s, monotonic]
+        self._cmd = np.zeros(desc.p)  # realtime: newest command, its arrival [s, monotonic] and its stamp
         self._cmd_wall: float | None = None
+        self._cmd_stamp_ns: int | None = None  # (None: an unstamped Float64MultiArray command)
+        self._step_wall: float | None = None  # realtime: when the last step took its command [s, monotonic]
+        self.step_fresh = False  # realtime: the last step applied a command that arrived after the step before it
+        self._ahead: tuple | None = None  # realtime: (t_ns, js, odom) of a step taken ahead, published at its
+        #                                   deadline (js, odom None: a step whose state is not published)
+        self._clock_ns = 0  # the sim time in force: the stamp of the last /clock published
         self.watchdog_active = False
         self.watchdog_steps = 0  # realtime: steps applied with zero effort by the watchdog (since the start)
         self.rejected = Counters()
@@ -292,17 +305,30 @@ class SimNode(Node):
     def _publish_state(self) -> None:
         """/clock t_k, then /joint_states and /odom of t_k (in this order: the recorder stamps commands with
         the sim time in force when they were published, so /clock t_k must precede the state they answer)."""
+        self._publish_encoded(self.k * self.dt_ns, *self._encode_state())
+        if self._markers is not None and self.mode == "lockstep":  # while the controller computes its answer
+            plant = self.plant
+            self._markers.on_state(self.k, self.k * self.dt_ns, plant.q, plant.wheel_angles)
+
+    def _encode_state(self) -> tuple[bytes, bytes]:
+        """(joint_states, odom) of the plant now (t_k)."""
         plant = self.plant
-        t_ns = self.k * self.dt_ns
-        self._clock_pub.publish(self._encoder.clock(t_ns))
-        self._clock_seq += 1
         rates = getattr(plant, "wheel_rates", None)
         if rates is None:
             rates = plant.robot.dynamics.wheel_rates(plant.q, plant.v)
-        js, odom = self._encoder.encode(t_ns, plant.q, plant.v, plant.wheel_angles, rates, self._tau_applied)
-        self._offer(t_ns, js, odom)
-        if self._markers is not None and self.mode == "lockstep":  # while the controller computes its answer
-            self._markers.on_state(self.k, t_ns, plant.q, plant.wheel_angles)
+        return self._encoder.encode(self.k * self.dt_ns, plant.q, plant.v, plant.wheel_angles, rates,
+                                    self._tau_applied)
+
+    def _publish_clock(self, t_ns: int) -> None:
+        self._clock_pub.publish(self._encoder.clock(t_ns))
+        self._clock_seq += 1
+        self._clock_ns = t_ns
+
+    def _publish_encoded(self, t_ns: int, js: bytes | None, odom: bytes | None) -> None:
+        """/clock t_ns, then the state of t_ns (unless None: a step whose state is not published)."""
+        self._publish_clock(t_ns)
+        if js is not None:
+            self._offer(t_ns, js, odom)
 
     def _viz_state(self):
         """Realtime markers: (t_ns, q, wheel angles) of the plant now, copied under the stepping lock."""
@@ -338,8 +364,14 @@ class SimNode(Node):
             self.events.add("reoffers")
             self._offer(pend.stamp_ns, *self._state_bytes)
 
-    def _advance(self, tau: np.ndarray, publish: bool = True) -> None:
-        """One plant step under tau (clipped to the live limit), then the next state (unless finished)."""
+    def _advance(self, tau: np.ndarray) -> None:
+        """Lockstep: one plant step under tau, then the next state (unless the run ended)."""
+        if self._plant_step(tau):
+            self._publish_state()
+
+    def _plant_step(self, tau: np.ndarray) -> bool:
+        """One plant step under tau (clipped to the live limit); False when the run ended with it (the last
+        step, or a plant error)."""
         self._stats.start()
         try:
             self._tau_applied = self.plant.step(np.clip(tau, -self._tau_limit, self._tau_limit))
@@ -348,20 +380,18 @@ class SimNode(Node):
             self.exit_code = 1
             self._publish_plant_error(str(err))
             self._finish()
-            return
+            return False
         finally:
             self._stats.stop()
         self.k += 1
         if self.steps is not None and self.k >= self.steps:
             self._finish()
-        elif publish:
-            self._publish_state()
-        else:
-            self._clock_pub.publish(self._encoder.clock(self.k * self.dt_ns))
-            self._clock_seq += 1
+            return False
+        return True
 
     def _finish(self) -> None:
         self._pending.clear()
+        self._ahead = None
         if self._step_timer is not None:
             self._step_timer.cancel()
         wall = time.perf_counter() - self._wall0
@@ -459,13 +489,14 @@ class SimNode(Node):
             self.events.add("command_after_end")
             return
         if self.mode == "realtime" and self.started:
-            if dec.stamp_ns > self.k * self.dt_ns:
+            if dec.stamp_ns > self._clock_ns:  # (the sim time in force: a step taken ahead is not yet in force)
                 self._log_rejected(Reason.COMMAND_FUTURE)
                 return
             partner.accept(seq, now)
             with self._lock:
                 self._cmd[:] = dec.tau
                 self._cmd_wall = time.monotonic()
+                self._cmd_stamp_ns = dec.stamp_ns
             return
         reason = self._pending.answer(dec.stamp_ns, dec.echo)
         if reason:
@@ -479,6 +510,7 @@ class SimNode(Node):
         if self.mode == "realtime":  # the answer to t = 0: the run starts with it
             self._cmd[:] = dec.tau
             self._cmd_wall = time.monotonic()
+            self._cmd_stamp_ns = dec.stamp_ns
             self._start_realtime()
             return
         tau = dec.tau
@@ -504,6 +536,7 @@ class SimNode(Node):
         with self._lock:
             self._cmd[:] = self._decoder.tau
             self._cmd_wall = time.monotonic()
+            self._cmd_stamp_ns = None
 
     def _realtime_command(self) -> np.ndarray:
         """The newest command, or zero effort when it is older than command_timeout (watchdog)."""
@@ -520,31 +553,79 @@ class SimNode(Node):
             self.watchdog_steps += 1
         return self._cmd if fresh else self._zero
 
-    def _on_step_timer(self) -> None:
-        """Realtime: take the commands that arrived since the last step (the newest wins), then one step
-        with it (called by the stepping thread every dt)."""
+    def _take_commands(self) -> None:
+        """Realtime: the commands that arrived since the last look, the newest kept (the lock held)."""
+        if self._cmd_group.claimed:
+            drain(self._jcmd_sub)
+            drain(self._cmd_sub)
+
+    def _answered(self) -> bool:
+        """Realtime: the newest command answers the state published last, and the plant has not stepped since
+        it (the step ahead is due)."""
+        t_ns = self.k * self.dt_ns
+        return (self._ahead is None and self._cmd_stamp_ns == t_ns and self._last_state_ns == t_ns
+                and self._cmd_wall is not None and (self._step_wall is None or self._cmd_wall > self._step_wall))
+
+    def _try_step_ahead(self) -> bool:
+        """Realtime, before the deadline: take the commands; step ahead on the answer to the state published
+        last. True once the step of this period is taken (now or earlier)."""
         with self._lock:
-            if self._cmd_group.claimed:
-                drain(self._jcmd_sub)
-                drain(self._cmd_sub)
+            self._take_commands()
+            if self._ahead is None and not self.paused and not self.finished.done() and self._answered():
+                self._step_realtime()
+            return self._ahead is not None
+
+    def _on_step_timer(self) -> None:
+        """Realtime, at the deadline of t_{k+1}: the step of this period if it was not taken ahead (the newest
+        command, whatever its stamp: a missed period when no new one arrived), then /clock and the state of
+        t_{k+1} (called by the stepping thread every dt)."""
+        with self._lock:
+            self._take_commands()
             if self.paused or self.finished.done():
                 return
-            self._step_realtime()
+            if self._ahead is None:
+                self._step_realtime()
+            self._publish_ahead()
             for sub in self.composed_subscriptions:  # stack_node: the controller's state, its tick, its command
                 drain(sub)
 
     def _step_realtime(self) -> None:
-        """Realtime: one step with the newest command (the lock held)."""
-        self._advance(self._realtime_command(), publish=self.k % self._publish_every == self._publish_every - 1)
+        """Realtime: one step with the newest command (the lock held); its state (every publish_rate_hz) is
+        encoded now and published at its deadline by _publish_ahead."""
+        now = time.monotonic()
+        self.step_fresh = self._cmd_wall is not None and (self._step_wall is None or self._cmd_wall > self._step_wall)
+        if not self.step_fresh and not self.paused:  # (~/step while paused: no period to miss)
+            self.events.add("missed_periods")
+        self._step_wall = now
+        if self._plant_step(self._realtime_command()):
+            js = odom = None
+            if self.k % self._publish_every == 0:
+                js, odom = self._encode_state()
+            self._ahead = (self.k * self.dt_ns, js, odom)
+
+    def _publish_ahead(self) -> None:
+        """Realtime: publish the step taken (its /clock, and its state unless decimated)."""
+        if self._ahead is not None:
+            ahead, self._ahead = self._ahead, None
+            self._publish_encoded(*ahead)
 
     def _step_loop(self) -> None:
-        """Realtime: call _on_step_timer at absolute deadlines t_0 + i dt of the monotonic clock."""
+        """Realtime: until each deadline t_0 + i dt of the monotonic clock, wait for the commands (the step
+        taken ahead on the answer); at the deadline, _on_step_timer."""
         period = self.dt_ns
         deadline = time.monotonic_ns() + period
         max_lag = REALTIME_MAX_LAG_PERIODS * period
         set_realtime_priority(REALTIME_PRIORITY, self.get_logger())
+        subs = [self._jcmd_sub, self._cmd_sub]
+        waiter = SubscriptionWait(subs, self.context)
         try:
             while not self._stop.is_set() and not self.finished.done() and self.context.ok():
+                while not self._try_step_ahead():
+                    wait = deadline - time.monotonic_ns()
+                    if wait <= 0:
+                        break
+                    with self._jcmd_sub.handle, self._cmd_sub.handle:
+                        waiter.wait(wait)
                 wait = deadline - time.monotonic_ns()
                 if wait > 0:
                     time.sleep(wait * 1e-9)
@@ -597,7 +678,9 @@ class SimNode(Node):
         elif self.finished.done():
             response.success, response.message = False, "the run has finished"
         elif self.mode == "realtime":
-            self._advance(self._realtime_command())
+            if self._ahead is None:  # (else: the step taken ahead before the pause is published now)
+                self._step_realtime()
+            self._publish_ahead()
             response.success, response.message = True, f"stepped to t = {self.k * self.plant.dt:.6f} s"
         elif self._held is not None:
             tau, self._held = self._held, None
@@ -614,6 +697,7 @@ class SimNode(Node):
             response.success, response.message = False, "the run has finished"
             return response
         self.plant.reset()
+        self._ahead = None  # (a step taken ahead of the reset is gone with it)
         self._pending.clear()  # an answer to a state before the reset no longer answers anything
         self._held = None
         self._step_budget = 0

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from wmm_control.bench.misses import period_stats, sustainable_rate_hz
+from wmm_control.bench.misses import cycle_profile, period_stats, sustainable_rate_hz
 from wmm_control.tools.bench import KEYS
 
 NULLABLE: set[str] = set()  # every key is a number
@@ -60,7 +60,7 @@ def test_quick_bench_writes_every_key(quick_bench):
 def test_quick_bench_realtime_details(quick_bench):
     """The floor ran with both answering sides, its key is the HotLoop one and the ratio divides by it (one miss
     when it missed none); the sustainable rate is one of the rates tried, the first within 1 %; the loaded run
-    had its neighbour; the composed run is the one-process stack at 1 kHz."""
+    had its neighbour; the composed run is the one-process stack at 1 kHz; the 1 kHz run carries its cycle profile."""
     doc, _ = quick_bench
     det = doc["details"]
     fl = det["realtime_floor_1khz"]
@@ -77,6 +77,10 @@ def test_quick_bench_realtime_details(quick_bench):
     composed = det["realtime_composed_1khz"]
     assert composed["composed"] is True and composed["rate_hz"] == 1000.0 and not composed["busy_neighbour"]
     assert doc["realtime_composed_1khz_miss_fraction"] == composed["miss_fraction"]
+    cycle = det["realtime_1khz"]["cycle"]  # where the period goes, from the sim's own recording
+    lat, step = cycle["answer_latency_us"], cycle["step_us"]
+    assert lat["n"] > 0 and 0.0 < lat["p50"] <= lat["p90"] <= lat["p99"] and 0.0 < step["p50"] <= step["p99"]
+    assert 0.0 <= cycle["misses_after_late"] <= 1.0
 
 
 @pytest.mark.timeout(240)
@@ -105,6 +109,29 @@ def test_period_stats_counts_periods_without_a_new_answer():
     assert max(st["miss_fraction_by_second"]) == pytest.approx(2 / 1000)
     with pytest.raises(ValueError, match="warm-up"):
         period_stats(wall[:900], fresh[:900], dt, warmup_s=1.0)
+
+
+def test_cycle_profile_splits_the_period_into_answer_latency_step_and_lateness():
+    """A 1 kHz recording built from known parts: each state published 20 µs after its deadline, answered 600 µs
+    after its publication, stepped 200 µs after the answer; one answer lost (its step at the deadline, late),
+    after which the next publication is 400 µs late. The profile gives those parts back, and the miss follows a
+    late publication only when it does."""
+    dt, n = 1e-3, 3000
+    deadline = 5.0 + np.arange(n) * dt
+    published = deadline + 20e-6
+    published[2001] = deadline[2001] + 400e-6  # the late step after the lost answer
+    taken = np.r_[np.nan, published[:-1] + 600e-6]
+    stepped = taken + 200e-6
+    fresh = np.ones(n, dtype=bool)
+    fresh[2001] = False  # no answer to the state of 2000: stepped at the deadline with the older command
+    taken[2001], stepped[2001] = taken[2000], deadline[2001] + 380e-6
+    prof = cycle_profile(published, deadline, taken, stepped, fresh, warmup_s=1.0)
+    assert prof["answer_latency_us"]["p50"] == pytest.approx(600.0) and prof["answer_latency_us"]["n"] == 1999
+    assert prof["step_us"]["p50"] == pytest.approx(200.0)
+    assert prof["lateness_us"]["p50"] == pytest.approx(20.0) and prof["lateness_us"]["p99"] < 400.0
+    assert prof["misses_after_late"] == 0.0  # the miss followed an on-time publication (its answer was lost)
+    fresh[2002] = False  # a second miss right after the late publication
+    assert cycle_profile(published, deadline, taken, stepped, fresh, warmup_s=1.0)["misses_after_late"] == 0.5
 
 
 def test_sustainable_rate_is_the_first_rate_within_the_limit():

@@ -31,7 +31,7 @@ import numpy as np
 import yaml
 
 from wmm_control.bench import procs
-from wmm_control.bench.misses import RT_WARMUP_S, answer_latency_us, period_stats
+from wmm_control.bench.misses import RT_WARMUP_S, cycle_profile, period_stats
 from wmm_control.scenario import load_scenario
 
 __all__ = ["lockstep_multiprocess", "lockstep_inprocess", "realtime_miss_fraction", "realtime_composed_1khz",
@@ -153,8 +153,8 @@ def realtime_miss_fraction(config: str, *, rate_hz: float = 1000.0, duration_s: 
             raise RuntimeError(f"realtime run at {rate_hz:g} Hz failed (sim exit {code}): {log[-800:]}")
         data = np.load(out)
         stats = period_stats(data["wall"], data["fresh"], float(data["dt"]), warmup_s=warmup_s)
-        stats["answer_latency_us"] = answer_latency_us(data["published"], data["taken"], data["fresh"],
-                                                       warmup_s=warmup_s)
+        stats["cycle"] = cycle_profile(data["published"], data["deadline"], data["taken"], data["stepped"],
+                                       data["fresh"], warmup_s=warmup_s)
     return {**stats, "rate_hz": float(rate_hz), "plant": plant, "executor": env["WMM_EXECUTOR"],
             "busy_neighbour": busy_neighbour, "composed": composed}
 

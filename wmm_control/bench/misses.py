@@ -15,7 +15,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["RT_WARMUP_S", "MISS_LIMIT", "period_stats", "answer_latency_us", "sustainable_rate_hz"]
+__all__ = ["RT_WARMUP_S", "MISS_LIMIT", "period_stats", "cycle_profile", "sustainable_rate_hz"]
 
 RT_WARMUP_S = 1.0  # [s, wall] left out at the start of every realtime recording
 MISS_LIMIT = 0.01  # a rate is sustainable when at most this fraction of its periods is missed
@@ -59,24 +59,42 @@ def period_stats(wall: np.ndarray, fresh: np.ndarray, dt: float, *, warmup_s: fl
             "measured_s": float(kept[-1] - kept[0])}
 
 
-def answer_latency_us(published: np.ndarray, taken: np.ndarray, fresh: np.ndarray, *,
-                      warmup_s: float = RT_WARMUP_S) -> dict:
-    """Percentiles (50, 90, 99) [µs] of the time from a state's publication to the arrival of the command the
-    next step applied, over the steps that applied a new command (``fresh``), the first ``warmup_s`` left
-    out: the round trip through the controller, which must fit in one period.
+def _percentiles_us(x: np.ndarray) -> dict:
+    x = x[np.isfinite(x)] * 1e6
+    if x.size == 0:
+        return {"p50": None, "p90": None, "p99": None, "n": 0}
+    p50, p90, p99 = np.percentile(x, [50, 90, 99])
+    return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "n": int(x.size)}
 
-    ``published[k]``: when the state of step k was published; ``taken[k]``: when the command step k applied
-    arrived (monotonic seconds, NaN before any command).
+
+def cycle_profile(published: np.ndarray, deadline: np.ndarray, taken: np.ndarray, stepped: np.ndarray,
+                  fresh: np.ndarray, *, warmup_s: float = RT_WARMUP_S, late_us: float = 150.0) -> dict:
+    """Where a realtime sim's period goes, from its own recording (monotonic seconds per step k):
+    ``published[k]`` when the state of step k went out, ``deadline[k]`` its deadline, ``taken[k]`` when the command step k applied arrived
+    (NaN before any), ``stepped[k]`` when step k (plant and encoding) was done; ``fresh`` as for
+    :func:`period_stats`. The first ``warmup_s`` left out. Percentiles (50, 90, 99) [µs] of:
+
+    - ``answer_latency_us``: publication of a state → arrival of the command the next step applied (steps that
+      applied a new one): the round trip through the controller;
+    - ``step_us``: arrival of that command → the step done (the sim's own part of the cycle);
+    - ``lateness_us``: how late each publication was against its deadline.
+
+    A state is published at its deadline only if the cycle (answer latency + step) of the period before
+    it fit in dt, so lateness carries over: ``misses_after_late`` is the fraction of missed periods whose
+    state went out more than ``late_us`` late.
     """
     published, taken = np.asarray(published, dtype=float), np.asarray(taken, dtype=float)
-    fresh = np.asarray(fresh, dtype=bool)
-    keep = (published - published[0] >= warmup_s)[1:] & fresh[1:]
-    lat = (taken[1:] - published[:-1])[keep]
-    lat = lat[np.isfinite(lat)] * 1e6
-    if lat.size == 0:
-        return {"p50": None, "p90": None, "p99": None, "n": 0}
-    p50, p90, p99 = np.percentile(lat, [50, 90, 99])
-    return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "n": int(lat.size)}
+    stepped, fresh = np.asarray(stepped, dtype=float), np.asarray(fresh, dtype=bool)
+    keep = published - published[0] >= warmup_s
+    new = keep[1:] & fresh[1:]
+    lateness = published - np.asarray(deadline, dtype=float)
+    missed = np.flatnonzero(keep & ~fresh)
+    missed = missed[missed > 0]
+    after_late = float(np.mean(lateness[missed - 1] * 1e6 > late_us)) if missed.size else 0.0
+    return {"answer_latency_us": _percentiles_us((taken[1:] - published[:-1])[new]),
+            "step_us": _percentiles_us((stepped - taken)[1:][new]),
+            "lateness_us": _percentiles_us(lateness[keep]),
+            "misses_after_late": after_late}
 
 
 def sustainable_rate_hz(measure: Callable[[float], dict], rates_hz: Sequence[float], *,

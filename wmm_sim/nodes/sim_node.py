@@ -170,6 +170,7 @@ class SimNode(Node):
         self._ahead: tuple | None = None  # realtime: (t_ns, js, odom) of a step taken ahead, published at its
         #                                   deadline (js, odom None: a step whose state is not published)
         self._clock_ns = 0  # the sim time in force: the stamp of the last /clock published
+        self.deadline_ns = 0  # realtime: the deadline [ns, monotonic] of the period being published
         self.watchdog_active = False
         self.watchdog_steps = 0  # realtime: steps applied with zero effort by the watchdog (since the start)
         self.rejected = Counters()
@@ -633,6 +634,7 @@ class SimNode(Node):
                     with self._lock:
                         self.events.add("overruns")
                     deadline = time.monotonic_ns()
+                self.deadline_ns = deadline
                 self._on_step_timer()
                 self._lock.yield_to_waiters()  # services, parameters, /diagnostics first (never starved)
                 deadline += period

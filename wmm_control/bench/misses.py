@@ -1,10 +1,12 @@
 """What a *missed period* is, for every realtime figure of `wmm bench` (the stack's and the floor's).
 
-The pacing side (the realtime sim, or the floor's pacing process) runs a deadline loop of period ``dt``. At
-each deadline it first takes the answers that arrived since the previous deadline (commands from the
-controller, or the floor's answers), then records the wall time of the step and whether it took at least one
-new answer, then publishes the next state. Period k is *missed* when no new answer arrived between deadline
-k − 1 and deadline k: the step then applies an older command. An answer that arrives one period late counts
+The pacing side (the realtime sim, or the floor's pacing process) runs a deadline loop of period ``dt`` and
+publishes a state at each deadline; the answer to it must arrive before the next deadline. The floor's pacer
+takes the answers at each deadline; the sim takes each answer as it arrives and steps ahead on it (the step
+from t_k applies the answer to the state of t_k, and the next state waits for its deadline). Either records,
+per period, the wall time of its publication and whether its step took at least one new answer (one that
+arrived since the step before). Period k is *missed* when no new answer arrived between deadline k − 1 and
+deadline k: the step then applies an older command. An answer that arrives one period late counts
 as one miss (and the next period takes two); a skipped answer counts as one miss too. The first
 ``RT_WARMUP_S`` of wall time are left out (start-up). ROS-free.
 """

@@ -9,9 +9,9 @@ a reader of the same participant as the writer publishes it, so the hops cost no
   and the controller's state subscriptions: the sim's step, its state, the controller's tick and its command
   follow each other back to back;
 - **realtime**: until the sim starts stepping (the controller's answer to the state of t = 0), as lockstep;
-  from then on the sim's stepping thread serves the controller's state subscriptions itself right after each
-  step (:attr:`SimNode.composed_subscriptions`): step, state, law tick and command in one thread, every
-  period, with no thread or process hand-over on the critical path. The main thread serves everything else
+  from then on the sim's stepping thread serves the controller's state subscriptions itself right after it
+  publishes each state (:attr:`SimNode.composed_subscriptions`): state, law tick, command and the plant's step
+  ahead on it in one thread, every period, with no thread or process hand-over on the critical path. The main thread serves everything else
   (the reference windows, parameters, services, diagnostics).
 
 The controller's parameter changes, /reference windows and diagnostics are then handled on the main thread

@@ -188,7 +188,7 @@ class SimNode(Node):
         self._step_thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.realtime_started = Future()  # done when the realtime stepping thread starts
-        self.composed_subscriptions: list = []  # stack_node (realtime): served by the stepping thread after a step
+        self.composed_subscriptions: list = []  # stack_node (realtime): served by the stepping thread after each state
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics_timer, clock=steady)
         self.get_logger().info(f"{self.mode} sim, plant {plant.name}, dt {plant.dt} s, "
                                f"duration {P['duration']} s: waiting for the controller")

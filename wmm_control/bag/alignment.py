@@ -9,10 +9,11 @@ The timeline is the sorted, distinct /joint_states stamps S_0 < S_1 < … of the
   answers an older state);
 - its **command in force**, the one the sim applies from S_r on: in lockstep the (first) answer to S_r, the
   one the sim stepped on (for a state never answered, the newest earlier command); in realtime the newest
-  command stamped *before* S_r (of one stamp, the last recorded) — the sim applies the latest command it
-  received, and the answer to S_r is computed after S_r was published, so it takes over later in the step or
-  the interval (the exception: the state of t = 0 with ``wait_for_controller``, where the sim starts stepping
-  on its first answer); none before the first command;
+  command stamped *before* S_r (of one stamp, the last recorded; the exception: the state of t = 0 with
+  ``wait_for_controller``, where the sim starts stepping on its first answer); none before the first command.
+  In realtime that is an approximation: the sim applies the answer to S_r from S_r on when it arrived before
+  the deadline of the next state (it steps ahead on it), else the newest earlier one, which the stamps alone
+  do not tell (the time series' applied torque is the next state's recorded effort where the bag has it);
 - **zero effort**: no command in force, or the one in force has all efforts exactly 0 (the controller's safe
   answer when its state is stale or invalid, the window does not cover it, or the law failed).
 

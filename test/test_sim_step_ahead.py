@@ -41,15 +41,14 @@ def context():
     rclpy.try_shutdown(context=ctx)
 
 
-@pytest.fixture
-def sim(context):
-    """A realtime sim (ideal plant) as right after its start, its state of t = 0 published, without the stepping
-    thread; its publishers captured and plant.step recording the efforts it is given."""
+def _started_sim(context, mode: str):
+    """A sim (ideal plant) as right after its start, its state of t = 0 published (lockstep: pending), without
+    the realtime stepping thread; its publishers captured and plant.step recording the efforts it is given."""
     from wmm_sim.nodes.sim_node import SimNode
 
     scn = load_scenario(CONFIG, ["sim.plant=ideal"])
     node = SimNode(context=context, parameter_overrides=to_overrides(
-        {**scn.sim, "mode": "realtime", "duration": 0.0, "command_timeout": 3600.0}))
+        {**scn.sim, "mode": mode, "duration": 0.0, "command_timeout": 3600.0}))
     node._handshake_timer.cancel()
     node._clock_pub, node._js_pub, node._odom_pub = Capture(), Capture(), Capture()
     applied, step = [], node.plant.step
@@ -58,6 +57,12 @@ def sim(context):
     node._waiting_for = ""
     node.started = True
     node._publish_state()  # the state of t = 0
+    return node
+
+
+@pytest.fixture
+def sim(context):
+    node = _started_sim(context, "realtime")
     try:
         yield node
     finally:
@@ -138,3 +143,26 @@ def test_pause_holds_the_step_taken_ahead_step_publishes_it_reset_drops_it(sim):
     assert sim.k == 0 and sim._ahead is None and _published(sim)[-1] == 0
     sim._on_step_timer()
     assert sim.k == 1 and _published(sim)[-1] == dt
+
+
+def test_a_realtime_run_answered_in_time_publishes_the_lockstep_run(context):
+    """The step ahead keeps the discrete semantics: every period answered in time, a realtime sim publishes
+    byte for byte the states, in the same order with the same stamps, that a lockstep sim publishes when given
+    the same answers (the step from t_k applies the answer to the state of t_k in both)."""
+    rt, ls = _started_sim(context, "realtime"), _started_sim(context, "lockstep")
+    try:
+        rng = np.random.default_rng(7)
+        for k in range(200):
+            tau = rng.uniform(-5.0, 5.0, size=4)
+            t_ns = k * rt.dt_ns
+            ls._on_joint_command(_answer(ls, t_ns, tau), None)  # lockstep steps on its answer and publishes
+            rt._on_joint_command(_answer(rt, t_ns, tau), None)
+            assert rt._try_step_ahead()
+            rt._on_step_timer()
+        assert rt.k == ls.k == 200 and "missed_periods" not in rt.events
+        assert rt._js_pub.items == ls._js_pub.items and rt._odom_pub.items == ls._odom_pub.items
+        assert rt._clock_pub.items == ls._clock_pub.items
+        assert all(np.array_equal(a, b) for a, b in zip(rt.applied, ls.applied))
+    finally:
+        rt.destroy_node()
+        ls.destroy_node()

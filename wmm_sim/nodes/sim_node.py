@@ -561,10 +561,10 @@ class SimNode(Node):
             drain(self._cmd_sub)
 
     def _answered(self) -> bool:
-        """Realtime: the newest command answers the state published last, and the plant has not stepped since
-        it (the step ahead is due)."""
+        """Realtime: the newest command is the answer to the state published last (the plant still at it), and
+        arrived after the step before (the step ahead is due)."""
         t_ns = self.k * self.dt_ns
-        return (self._ahead is None and self._cmd_stamp_ns == t_ns and self._last_state_ns == t_ns
+        return (self._cmd_stamp_ns == t_ns and self._last_state_ns == t_ns
                 and self._cmd_wall is not None and (self._step_wall is None or self._cmd_wall > self._step_wall))
 
     def _try_step_ahead(self) -> bool:

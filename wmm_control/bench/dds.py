@@ -153,7 +153,7 @@ def realtime_miss_fraction(config: str, *, rate_hz: float = 1000.0, duration_s: 
             raise RuntimeError(f"realtime run at {rate_hz:g} Hz failed (sim exit {code}): {log[-800:]}")
         data = np.load(out)
         stats = period_stats(data["wall"], data["fresh"], float(data["dt"]), warmup_s=warmup_s)
-        stats["cycle"] = cycle_profile(data["published"], data["deadline"], data["taken"], data["stepped"],
+        stats["cycle"] = cycle_profile(data["wall"], data["deadline"], data["taken"], data["stepped"],
                                        data["fresh"], warmup_s=warmup_s)
     return {**stats, "rate_hz": float(rate_hz), "plant": plant, "executor": env["WMM_EXECUTOR"],
             "busy_neighbour": busy_neighbour, "composed": composed}

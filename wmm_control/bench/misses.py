@@ -29,7 +29,7 @@ def period_stats(wall: np.ndarray, fresh: np.ndarray, dt: float, *, warmup_s: fl
     Parameters
     ----------
     wall:
-        Wall time [s] of every step of the pacing loop (perf_counter), N.
+        Wall time [s] of every step of the pacing loop (a monotonic clock: perf_counter, monotonic), N.
     fresh:
         Whether step k took a new answer (one that arrived since step k − 1), N booleans.
     dt:
@@ -72,9 +72,9 @@ def _percentiles_us(x: np.ndarray) -> dict:
 def cycle_profile(published: np.ndarray, deadline: np.ndarray, taken: np.ndarray, stepped: np.ndarray,
                   fresh: np.ndarray, *, warmup_s: float = RT_WARMUP_S, late_us: float = 150.0) -> dict:
     """Where a realtime sim's period goes, from its own recording (monotonic seconds per step k):
-    ``published[k]`` when the state of step k went out, ``deadline[k]`` its deadline, ``taken[k]`` when the command step k applied arrived
-    (NaN before any), ``stepped[k]`` when step k (plant and encoding) was done; ``fresh`` as for
-    :func:`period_stats`. The first ``warmup_s`` left out. Percentiles (50, 90, 99) [µs] of:
+    ``published[k]`` when the state of step k went out, ``deadline[k]`` its deadline, ``taken[k]`` when the
+    command step k applied arrived (NaN before any), ``stepped[k]`` when step k (plant and encoding) was done;
+    ``fresh`` as for :func:`period_stats`. The first ``warmup_s`` left out. Percentiles (50, 90, 99) [µs] of:
 
     - ``answer_latency_us``: publication of a state → arrival of the command the next step applied (steps that
       applied a new one): the round trip through the controller;

@@ -1,12 +1,11 @@
 """The sim node with a recorder of its realtime steps, for :func:`wmm_control.bench.dds.realtime_miss_fraction`.
 
-Per realtime step: the wall time (perf_counter) of its publication at its deadline and whether the step applied
-a command that arrived after the previous step (``SimNode.step_fresh``; a step taken ahead on the answer to the
-state before it is one; a missed period as :mod:`wmm_control.bench.misses` defines it is one that is not). Also the monotonic times of each
-publication and of its deadline, of the arrival of the command each step applied and of the end of the step, for
-:func:`wmm_control.bench.misses.cycle_profile`. Written to ``$WMM_BENCH_RT_OUT`` (npz: wall, fresh, dt,
-published, deadline, taken, stepped) at the
-last step, before the sim's end-of-run handshake. Run as
+Per realtime step, in monotonic seconds: its publication (``wall``) and its deadline, the arrival of the command
+it applied (``taken``) and the end of the step (``stepped``), for :func:`wmm_control.bench.misses.cycle_profile`;
+and whether the step applied a command that arrived after the previous step (``fresh``: ``SimNode.step_fresh``;
+a step taken ahead on the answer to the state before it is one; a missed period as
+:mod:`wmm_control.bench.misses` defines it is one that is not). Written to ``$WMM_BENCH_RT_OUT`` (npz: wall,
+fresh, dt, deadline, taken, stepped) at the last step, before the sim's end-of-run handshake. Run as
 ``python -m wmm_control.bench.rt_sim --ros-args --params-file FILE`` (what sim_node takes).
 """
 
@@ -31,9 +30,8 @@ class RecordingSimNode(SimNode):
     def __init__(self, **kw):
         super().__init__(**kw)
         n = (self.steps or 600_000) + 16
-        self._rt_wall = np.zeros(n)
+        self._rt_wall = np.zeros(n)  # monotonic time of the publication
         self._rt_fresh = np.zeros(n, dtype=bool)
-        self._rt_pub = np.zeros(n)  # monotonic time of the publication
         self._rt_taken = np.full(n, np.nan)  # monotonic time the step's command was taken (its arrival)
         self._rt_stepped = np.zeros(n)  # monotonic time the step (plant and encoding) was done
         self._rt_deadline = np.zeros(n)  # the publication's deadline (monotonic)
@@ -48,11 +46,10 @@ class RecordingSimNode(SimNode):
     def _publish_ahead(self) -> None:
         if self._ahead is not None and self._rt_n < self._rt_wall.size:
             self._rt_fresh[self._rt_n] = self.step_fresh  # (the step being published took a new command)
-            self._rt_wall[self._rt_n] = time.perf_counter()
+            self._rt_wall[self._rt_n] = time.monotonic()
             self._rt_taken[self._rt_n] = self._rt_step_taken
             self._rt_stepped[self._rt_n] = self._rt_step_done
             self._rt_deadline[self._rt_n] = self.deadline_ns * 1e-9
-            self._rt_pub[self._rt_n] = time.monotonic()
             self._rt_n += 1
         super()._publish_ahead()
 
@@ -63,7 +60,7 @@ class RecordingSimNode(SimNode):
             tmp = out.with_name(out.name + ".part")
             with tmp.open("wb") as f:
                 np.savez(f, wall=self._rt_wall[:n], fresh=self._rt_fresh[:n], dt=self.plant.dt,
-                         published=self._rt_pub[:n], taken=self._rt_taken[:n], stepped=self._rt_stepped[:n],
+                         taken=self._rt_taken[:n], stepped=self._rt_stepped[:n],
                          deadline=self._rt_deadline[:n])
             os.replace(tmp, out)  # whole or absent
         super()._finish()

@@ -560,12 +560,15 @@ class SimNode(Node):
             drain(self._jcmd_sub)
             drain(self._cmd_sub)
 
+    def _new_command(self) -> bool:
+        """Realtime: a command arrived after the last step took its own."""
+        return self._cmd_wall is not None and (self._step_wall is None or self._cmd_wall > self._step_wall)
+
     def _answered(self) -> bool:
         """Realtime: the newest command is the answer to the state published last (the plant still at it), and
         arrived after the step before (the step ahead is due)."""
         t_ns = self.k * self.dt_ns
-        return (self._cmd_stamp_ns == t_ns and self._last_state_ns == t_ns
-                and self._cmd_wall is not None and (self._step_wall is None or self._cmd_wall > self._step_wall))
+        return self._cmd_stamp_ns == t_ns and self._last_state_ns == t_ns and self._new_command()
 
     def _try_step_ahead(self) -> bool:
         """Realtime, before the deadline: take the commands; step ahead on the answer to the state published
@@ -593,11 +596,10 @@ class SimNode(Node):
     def _step_realtime(self) -> None:
         """Realtime: one step with the newest command (the lock held); its state (every publish_rate_hz) is
         encoded now and published at its deadline by _publish_ahead."""
-        now = time.monotonic()
-        self.step_fresh = self._cmd_wall is not None and (self._step_wall is None or self._cmd_wall > self._step_wall)
+        self.step_fresh = self._new_command()
         if not self.step_fresh and not self.paused:  # (~/step while paused: no period to miss)
             self.events.add("missed_periods")
-        self._step_wall = now
+        self._step_wall = time.monotonic()
         if self._plant_step(self._realtime_command()):
             js = odom = None
             if self.k % self._publish_every == 0:

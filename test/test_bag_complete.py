@@ -60,7 +60,7 @@ def recorder(tmp_path):
     import rclpy
     from rclpy.parameter import Parameter
 
-    from wmm_sim.nodes.recorder_node import RecorderNode
+    from wmm_control.bag.recorder_node import RecorderNode
 
     made = []
 

@@ -189,7 +189,7 @@ def test_sequence_gaps_are_counted_and_stored(tmp_path):
     from rclpy.parameter import Parameter
     from rosbags.typesys import Stores, get_typestore
 
-    from wmm_sim.nodes.recorder_node import RecorderNode
+    from wmm_control.bag.recorder_node import RecorderNode
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     T = ts.types

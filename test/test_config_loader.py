@@ -192,7 +192,7 @@ def test_params_files_are_found_among_the_ros_arguments():
 def test_every_shipped_config_and_a_demo_file_pass_every_preflight(tmp_path):
     """config/*.yaml, and a file with the recorder's section as `wmm demo` writes it, pass every node's
     pre-flight (the recorder checks its own section too) and load for `wmm run`."""
-    from wmm_sim.nodes.recorder_node import NODE_NAME, RECORDER_PARAMS
+    from wmm_control.bag.recorder_node import NODE_NAME, RECORDER_PARAMS
 
     recorder = {NODE_NAME: {s.name: s for s in RECORDER_PARAMS}}
     doc = yaml.safe_load((CONFIG_DIR / "paper_fig5_9.yaml").read_text())

@@ -1,4 +1,4 @@
-"""wmm_sim.nodes.fair_lock.FairLock: a stepping thread that takes the lock back to back never starves a caller.
+"""wmm_sim.fair_lock.FairLock: a stepping thread that takes the lock back to back never starves a caller.
 
 Counted in steps, not timed: the caller's acquisition must come within a few steps of the stepping thread. The
 same loop with a plain RLock let a caller in after up to 1,700 steps here (the CI failure behind this lock: the
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import threading
 
-from wmm_sim.nodes.fair_lock import FairLock
+from wmm_sim.fair_lock import FairLock
 
 
 def _busy() -> None:

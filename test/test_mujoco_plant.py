@@ -1,4 +1,4 @@
-"""MuJoCo plant (wmm_sim.plant): consistency with the controller's model, read-out frames, the disturbance
+"""MuJoCo plant (wmm_sim.mujoco_plant): consistency with the controller's model, read-out frames, the disturbance
 of (3), the payload, errors, determinism and the control-period check."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from helpers import mass_matrices
 from wmm_control.errors import ConfigError, PlantError
 from wmm_control.params import defaults
 from wmm_sim.mujoco_model import PAYLOAD_BODY, pinocchio_maps, velocity_map
-from wmm_sim.plant import MujocoPlant
+from wmm_sim.mujoco_plant import MujocoPlant
 
 Q0 = [2.0, 0.0, 0.0, -math.pi / 4, -math.pi / 4]
 

@@ -1,4 +1,4 @@
-"""MuJoCo models of the steered and omnidirectional types (1,1), (1,2), (2,1), (3,0) (wmm_sim.plant): the
+"""MuJoCo models of the steered and omnidirectional types (1,1), (1,2), (2,1), (3,0) (wmm_sim.mujoco_plant): the
 contact robot files against the controller's model (joint-space mass matrix, v̇ of (3)), the read-out
 q = [x, y, φ, γ, q_r], v = [η, γ̇, q̇_r] (η the no-slip projection of TwistProjection), the disturbance through
 B_a(γ)⁻¹, the omni wheels' anisotropic contacts, the slip metrics, and a short closed loop per type.
@@ -21,7 +21,7 @@ from wmm_control.runner import build_experiment, run
 from wmm_control.scenario import load_scenario
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.mujoco_model import TwistProjection, pinocchio_maps, velocity_map
-from wmm_sim.plant import MujocoPlant
+from wmm_sim.mujoco_plant import MujocoPlant
 from wmm_sim.plants import make_plant
 
 TYPES = ["1_1", "1_2", "2_1", "3_0"]

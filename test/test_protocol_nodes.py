@@ -65,7 +65,7 @@ def test_recorder_refuses_bad_clocks_stamps_and_foreign_states_without_raising(c
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from wmm_sim.nodes.recorder_node import RecorderNode
+    from wmm_control.bag.recorder_node import RecorderNode
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     T = ts.types

@@ -38,8 +38,8 @@ def make_plant(sim_params: dict):
             raise ConfigError(f"no MuJoCo model for type ({m},{s}): {desc.path.name} is not marked as one "
                               f"(<custom><text name=\"wmm_mujoco\" data=\"yes\"/>); use plant: ideal")
         try:
-            from wmm_sim.plant import MujocoPlant
+            from wmm_sim.mujoco_plant import MujocoPlant
         except ImportError as err:
-            raise ConfigError("plant: mujoco is not available yet (wmm_sim.plant missing)") from err
+            raise ConfigError("plant: mujoco is not available yet (wmm_sim.mujoco_plant missing)") from err
         return MujocoPlant(sim_params)
     raise ConfigError(f"plant: expected one of {', '.join(PLANTS)}, got {kind!r}")

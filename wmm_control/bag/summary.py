@@ -11,7 +11,7 @@ __all__ = ["summary_table", "compare_ratios", "ratio_table", "SLIP_METRICS"]
 
 
 # The MuJoCo plant's wheel-slip metrics [m/s]: RMS over the control steps of the run, all wheels together
-# (wmm_sim/plant.py); 0 when the wheels obey the reduced model's constraints exactly.
+# (wmm_sim/mujoco_plant.py); 0 when the wheels obey the reduced model's constraints exactly.
 SLIP_METRICS = {
     "lateral_slip_rms": "sideways: a conventional wheel's centre velocity across the wheel (no-sideslip constraint)",
     "rolling_slip_rms": "along each wheel's heading: contact-point speed fᵀv − r ψ̇ (a wheel spins or skids)",

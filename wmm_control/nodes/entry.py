@@ -51,7 +51,7 @@ def reference_node() -> int:
 
 def recorder_node() -> int:
     """`ros2 run wmm_control recorder_node`."""
-    return _run("wmm_sim.nodes.recorder_node", "wmm_recorder")
+    return _run("wmm_control.bag.recorder_node", "wmm_recorder")
 
 
 def stack_node() -> int:

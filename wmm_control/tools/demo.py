@@ -97,7 +97,7 @@ def _out_dir(args, scn) -> Path:
 
             raise BagError(f"{out / 'bag'} exists already: a bag is never overwritten (choose another --out)")
         return out
-    from wmm_sim.nodes.recorder_node import bag_name
+    from wmm_control.bag.recorder_node import bag_name
 
     base = Path("bags") / bag_name(scn.name)
     out, i = base, 1

@@ -28,7 +28,7 @@ Modes (parameter ``mode``):
   the command over [t_k, t_{k+1}], as lockstep does; stepping ahead only takes the plant's step and the
   encoding off the path between a state and its answer, which must fit in one period. The executor serves
   services, parameters and diagnostics, and one lock guards the state the two threads share (a
-  wmm_sim.nodes.fair_lock.FairLock: between two steps the stepping thread lets a waiting callback in first,
+  wmm_sim.fair_lock.FairLock: between two steps the stepping thread lets a waiting callback in first,
   so a loop that runs behind never starves them). A step more than ``REALTIME_MAX_LAG_PERIODS`` late drops
   the missed periods (counted as ``events/overruns``) instead of stepping back to back.
 
@@ -57,7 +57,7 @@ from std_srvs.srv import SetBool, Trigger
 from wmm_control.errors import ConfigError, PlantError
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
-from wmm_sim.nodes.fair_lock import FairLock
+from wmm_sim.fair_lock import FairLock
 from wmm_control.nodes.graph import clock_error
 from wmm_control.nodes.messages import CommandDecoder, JointCommandDecoder, StateEncoder, actuator_order, set_stamp
 from wmm_control.nodes.ros_params import LiveParams

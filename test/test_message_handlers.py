@@ -33,7 +33,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wmm_control.nodes.cdr import read_joint_command
 from wmm_control.nodes.controller_node import ControllerNode
-from wmm_control.nodes.diagnostics import Counters
+from wmm_control.loop_stats import Counters
 from wmm_control.nodes.messages import StateDecoder, StateEncoder, joint_names, read_reference, reference_message
 from wmm_control.nodes.ros_params import to_overrides
 from wmm_control.protocol import ECHO_WIDTH

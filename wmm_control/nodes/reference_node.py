@@ -36,7 +36,8 @@ from wmm_control.errors import ConfigError
 from wmm_control.model.description import load_description
 from wmm_control.model.kinematics import OutputMap
 from wmm_control.nodes import qos
-from wmm_control.nodes.diagnostics import Counters, diagnostic_array
+from wmm_control.loop_stats import Counters
+from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.nodes.graph import clock_error
 from wmm_control.nodes.messages import NS, reference_message
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time

@@ -28,7 +28,7 @@ from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from wmm_control.nodes import qos
-from wmm_control.nodes.diagnostics import Counters
+from wmm_control.loop_stats import Counters
 from wmm_control.protocol import Partner, Reason, read_clock_ns
 
 __all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "StateClock", "clock_ns", "ClockReader",

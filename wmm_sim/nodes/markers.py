@@ -152,6 +152,10 @@ class SimMarkers:
         if k % self.every == 0:
             self.publish(t_ns, q, wheel_angles)
 
+    def on_publish(self, stepper, t_ns: int) -> None:
+        """Lockstep, as an observer of the sim's :class:`~wmm_sim.stepper.SimStepper`: its state of t_ns goes out."""
+        self.on_state(stepper.k, t_ns, stepper.plant.q, stepper.plant.wheel_angles)
+
     def _on_timer(self) -> None:
         got = self._state()
         if got is not None:

@@ -1,0 +1,459 @@
+"""The controller's loop, ROS-free: state in → reference sample → law tick → command out (docs/protocol.md).
+
+A :class:`ControlLoop` owns the control law (a :class:`wmm_control.control.Controller`) and everything around one
+tick that is not the law: which state it answers, the reference sample for it, the backward-time reset, pending
+parameter changes, law-failure counting and the answer memory of protocol v2. What it sends goes through an
+injected *outbox* (:class:`ControlOutbox`: the controller node's publishers, a list in a test); what it receives
+comes in as serialized messages (:mod:`wmm_control.wire`) with their DDS publication sequence numbers.
+
+- :meth:`ControlLoop.law_step` is the tick itself, (t, q, v, y_d, ẏ_d, ÿ_d) → (τ_a, diag): the headless runner
+  calls it directly on the plant's state and the analytic trajectory;
+- **lockstep** (:meth:`on_joint_states`, :meth:`on_odom`): one tick per state, stamped t_k, answering it; a
+  state that cannot be used from the partner is answered with zero effort; a re-offer of the state answered
+  last gets the same answer again; a state the preview window does not cover waits for a window that does;
+- **realtime** (:meth:`on_timer`, at ``rate_hz`` of the host's timer): the law on the newest state, or zero
+  effort when that state is older than ``state_timeout``, invalid, or not covered by the window; nothing is
+  published before the first tick (the realtime sim waits for that answer to t = 0 before it steps).
+- Sim time going backwards (the sim was reset) resets the adaptive state; an accepted parameter set is applied
+  atomically at the next tick; a tick whose τ_cmd is non-finite (the law answers zero effort and does not
+  advance its state) is a law failure, counted and logged rate-limited with the first non-finite signal.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from wmm_control.control.neural_ppf import LAW_SIGNALS
+from wmm_control.errors import ConfigError, WmmError
+from wmm_control.loop_stats import Counters, LoopStats
+from wmm_control.protocol import Partner, Reason, log_due
+
+__all__ = ["ControlLoop", "ControlOutbox", "warm_up", "PPF_KEYS", "BEHIND_PERIODS", "REALTIME_MAX_GAP"]
+
+STATE_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a sim silent this long is given up (the next states pair anew)
+REFERENCE_PARTNER_TIMEOUT_S = 3.0  # [s, wall] the same for the reference node (it republishes every second)
+REALTIME_MAX_GAP = 100_000  # realtime: the depth-1 readers skip samples; a larger jump is another writer
+BEHIND_PERIODS = 2  # realtime: a tick on a state older than this many periods is "behind"
+PPF_KEYS = ("ppf.a", "ppf.b", "ppf.p", "ppf.mu0", "ppf.mu_inf", "ppf.lambda")
+OK, WARN, ERROR = 0, 1, 2  # report levels (diagnostic_msgs/DiagnosticStatus' values)
+
+
+class ControlOutbox(Protocol):
+    """Where the loop's output goes (the controller node's publishers; a list in a test)."""
+
+    def command(self, t_ns: int, echo: int, tau: np.ndarray | None) -> None:
+        """The command answering the state of t_ns (None: zero effort), echoing its sequence number."""
+
+    def internals(self, t_ns: int, y_d: np.ndarray, diag: Any, tau: np.ndarray, law_failures: int) -> None:
+        """The tick's internals (e, μ, ε, ‖Ŵ‖, ‖V̂‖, α̂, …)."""
+
+
+def warm_up(ctrl, nominal, theta_d, log=None) -> None:
+    """One law step at the desired arm pose, then ``ctrl.reset()``: the kernels' first call (numba loads them from
+    its disk cache: 0.2–0.8 s here) happens at start-up, not on the first state (which the sim would then re-offer,
+    and a realtime run would start late)."""
+    desc = nominal.desc
+    q, v = np.zeros(desc.nq), np.zeros(desc.p)
+    q[3 + desc.platform.s:] = theta_d[:desc.n]
+    y, J, Jdv = np.zeros(desc.p), np.zeros((desc.p, desc.p)), np.zeros(desc.p)
+    try:
+        nominal.outputs.evaluate_into(q, v, y, J, Jdv, with_Jdot_v=True)
+        ctrl.step(0.0, q, v, y, np.zeros(desc.p), np.zeros(desc.p))
+    except (WmmError, np.linalg.LinAlgError, FloatingPointError) as err:  # only a warm-up
+        if log is not None:
+            log.debug(f"warm-up step failed ({err})")
+    ctrl.reset()
+
+
+class _NullLog:
+    def debug(self, *a, **k) -> None: ...
+    info = warning = error = debug
+
+
+class ControlLoop:
+    """The controller's loop (module docstring).
+
+    Parameters
+    ----------
+    ctrl:
+        The control law (``make_controller``); ``outputs`` its output names (order of (9)).
+    mode:
+        ``"lockstep"`` or ``"realtime"``; ``period_ns`` the control period 1/rate_hz; ``nq`` the size of q.
+    decoder:
+        A state decoder (:class:`wmm_control.wire.StateDecoder`) for the robot: joint_states and odom bytes → q, v.
+    outbox:
+        A :class:`ControlOutbox`.
+    read_reference:
+        raw /reference bytes → (window | None, Reason | None); the window has ``sample(t_ns)``, ``covers(t_ns)``
+        and ``end_ns``.
+    state_timeout:
+        Realtime: [s] a state older than this (in sim time) is stale: zero effort.
+    internals_every:
+        Realtime: internals every this many ticks (lockstep: every tick).
+    on_state:
+        Called with the stamp of each state taken (the host's sim-time timer or node clock), or None.
+    count_behind:
+        Realtime: count ticks on states more than BEHIND_PERIODS old (on a sim-time timer).
+    """
+
+    def __init__(self, ctrl, *, outputs: list[str], nq: int, mode: str, period_ns: int, outbox: ControlOutbox,
+                 decoder=None, read_reference: Callable | None = None, state_timeout: float = 0.05,
+                 internals_every: int = 1, on_state: Callable[[int], None] | None = None, count_behind: bool = False,
+                 log=None, clock=time.monotonic) -> None:
+        self.ctrl = ctrl
+        self.outputs = list(outputs)
+        self.mode = mode
+        self.period_ns = int(period_ns)
+        self.outbox = outbox
+        self.decoder = decoder
+        self.read_reference = read_reference
+        self.state_timeout = float(state_timeout)
+        self.internals_every = int(internals_every) if mode == "realtime" else 1
+        self.on_state = on_state
+        self.count_behind = count_behind
+        self.log = log or _NullLog()
+        self.clock = clock
+        p = len(self.outputs)
+        self.window = None
+        self._q = np.zeros(nq)
+        self._v = np.zeros(p)
+        self.state_ns: int | None = None  # stamp of the latest complete state
+        self.state_ok = False
+        self.state_wall: float | None = None  # [s, clock] arrival of the latest complete state
+        self._fresh_js = self._fresh_odom = False
+        self.pending_ns: int | None = None  # a state waiting for the preview window (realtime: before the 1st tick)
+        self._echo = 0  # the publication sequence number of the latest state's joint_states message
+        self._answer_ns: int | None = None  # stamp of the state answered last, and its answer (None = zero)
+        self._answer_tau: np.ndarray | None = None  # None, or _answer_buf (preallocated: no per-tick array)
+        self._answer_buf = np.zeros(p)
+        self._pending_params: dict | None = None
+        self._t_last_tick: float | None = None  # [s] the time of the last law tick
+        self.e_last: np.ndarray | None = None  # None, or _e_buf (the error of the last tick), at t_last
+        self._e_buf = np.zeros(p)
+        self.t_last = 0.0
+        self.ticks = 0
+        self.law_failures = 0  # ticks whose τ_cmd came out non-finite (since start)
+        self._law_failures0 = 0  # ... at the last report
+        self.law_failure_signal = ""  # the first non-finite signal of the latest one
+        self.first_law_failure = ""  # ... of the first one
+        self.stale = False
+        self.behind = 0  # realtime: ticks on a state more than BEHIND_PERIODS old (since start)
+        self.lag_max_ns = 0  # realtime: the largest such lag in the current report window
+        self._behind0 = self._skipped0 = self._ticks0 = 0  # counts at the last report
+        self.behind_fraction = 0.0
+        self.rejected, self.events = Counters(), Counters()
+        self.stats = LoopStats("tick")
+        gap = REALTIME_MAX_GAP if mode == "realtime" else 1  # lockstep readers are deep and reliable: every sample
+        self.js_partner = Partner(max_gap=gap, timeout_s=STATE_PARTNER_TIMEOUT_S)
+        self.odom_partner = Partner(max_gap=gap, timeout_s=STATE_PARTNER_TIMEOUT_S)
+        self.ref_partner = Partner(max_gap=2**62, timeout_s=REFERENCE_PARTNER_TIMEOUT_S)
+
+    # -- the law tick ---------------------------------------------------------------------------------------
+    def law_step(self, t: float, q, v, y_d, yd_dot, yd_ddot):
+        """One tick of the law at t [s]: the adaptive state reset when t went backwards (the sim was reset), a
+        pending parameter set applied first; (τ_a, diag) of the law (a law failure counted and logged)."""
+        if self._t_last_tick is not None and t < self._t_last_tick:
+            self.ctrl.reset()
+            self.events.add("controller_resets")
+            self.log.info(f"sim time went back to {t:.6f} s: adaptive state reset")
+        if self._pending_params is not None:
+            params, self._pending_params = self._pending_params, None
+            try:
+                self.ctrl.configure(params)
+            except ConfigError as err:  # validated on set; kept for safety
+                self.log.error(f"parameter change not applied: {err}")
+        tau, diag = self.ctrl.step(t, q, v, y_d, yd_dot, yd_ddot)
+        self._t_last_tick = t
+        if not diag.ok:
+            self._law_failure(t, diag)
+        return tau, diag
+
+    def _law_failure(self, t: float, diag) -> None:
+        """The law's τ_cmd came out non-finite (it answered zero effort): counted, logged rate-limited."""
+        self.law_failures += 1
+        n, signal = self.law_failures, diag.failure
+        self.law_failure_signal = signal
+        if n == 1:
+            self.first_law_failure = signal
+        if log_due(n):  # 1st, 2nd, 4th, ... occurrence
+            first = f"{LAW_SIGNALS[signal]} [{signal}]" if signal in LAW_SIGNALS else "not traced by this law"
+            self.log.error(f"law failure at t = {t:.6f} s: non-finite τ_cmd (first non-finite signal: {first}); "
+                           f"zero effort ({n} so far)")
+
+    def _tick(self, t_ns: int, ref) -> None:
+        """One control period of the law on the stored state; the command, then the internals."""
+        self.stats.start()
+        try:
+            tau, diag = self.law_step(t_ns * 1e-9, self._q, self._v, ref[0], ref[1], ref[2])
+        except (WmmError, np.linalg.LinAlgError, FloatingPointError) as err:
+            self.reject(Reason.LAW_ERROR)
+            self.log.error(f"control law failed at t = {t_ns * 1e-9:.6f} s: {err}", throttle_duration_sec=1.0)
+            self._answer(t_ns, None)
+            self.stats.stop()
+            return
+        if not np.isfinite(tau).all():
+            self.reject(Reason.LAW_NONFINITE)
+            tau = None
+        self._answer(t_ns, tau)  # the command first: everything below is off the sim's critical path
+        if tau is not None and self.ticks % self.internals_every == 0:
+            self.outbox.internals(t_ns, ref[0], diag, tau, self.law_failures)
+        if self.ticks == 0 and np.any(diag.violated):
+            self.log.error("the initial error violates (17): the prescribed performance cannot hold")
+        self.ticks += 1
+        self._e_buf[:] = diag.e
+        self.e_last, self.t_last = self._e_buf, t_ns * 1e-9
+        self.stats.stop()
+
+    def _answer(self, t_ns: int, tau: np.ndarray | None) -> None:
+        """The command answering the state of t_ns (None = zero effort), echoing its sequence number."""
+        self._answer_ns = t_ns
+        if tau is not None:
+            self._answer_buf[:] = tau  # (a re-offer passes _answer_buf itself: a no-op copy)
+        self._answer_tau = None if tau is None else self._answer_buf
+        self.outbox.command(t_ns, self._echo, tau)
+
+    # -- parameters -----------------------------------------------------------------------------------------
+    def validate(self, cand: dict, changed: set[str]) -> None:
+        """Refuse (ConfigError) a parameter set the law would not accept, or that violates (17) now."""
+        shadow = copy.copy(self.ctrl)  # configure() replaces attributes: the running controller is untouched
+        type(self.ctrl).configure(shadow, cand)
+        if self.e_last is not None and changed.intersection(PPF_KEYS):
+            ppf, e, t = shadow.ppf, self.e_last, self.t_last
+            inside = ppf.inside(t, e)
+            if not np.all(inside):
+                mu = ppf.envelope(t)[0]
+                bad = [f"{self.outputs[j]}: e = {e[j]:.4g} not in ({-ppf.a[j] * mu[j]:.4g}, {ppf.b[j] * mu[j]:.4g})"
+                       for j in np.flatnonzero(~inside)]
+                raise ConfigError(f"ppf: the current error violates (17) with the new envelope at t = {t:.3f} s: "
+                                  f"{'; '.join(bad)}")
+
+    def accept(self, values: dict) -> None:
+        """An accepted parameter set: applied atomically at the next tick."""
+        self._pending_params = dict(values)
+
+    # -- state and reference in -----------------------------------------------------------------------------
+    def reject(self, reason: Reason) -> None:
+        """Count a refused message (logged rate-limited by doubling)."""
+        n = self.rejected.add(reason)
+        if log_due(n):
+            self.log.warning(f"rejected: {reason} ({n} so far)")
+
+    def on_joint_states(self, msg: bytes, seq: int | None) -> None:
+        """A joint_states message of the sim (its half of a state)."""
+        if not self.js_partner.admit(seq, self.clock()):
+            self.reject(Reason.FOREIGN_PUBLISHER)
+            return
+        reason = self.decoder.read_joint_states(msg)
+        if reason:
+            self.reject(reason)
+        self._echo = seq if seq is not None else self._echo + 1
+        self._fresh_js = True
+        self._on_state_part()
+
+    def on_odom(self, msg: bytes, seq: int | None) -> None:
+        """An odom message of the sim (the other half)."""
+        if not self.odom_partner.admit(seq, self.clock()):
+            self.reject(Reason.FOREIGN_PUBLISHER)
+            return
+        reason = self.decoder.read_odom(msg)
+        if reason:
+            self.reject(reason)
+        self._fresh_odom = True
+        self._on_state_part()
+
+    def _on_state_part(self) -> None:
+        """Both halves of one state are in: hand it to the mode's path (a half of another stamp waits)."""
+        dec = self.decoder
+        if not (self._fresh_js and self._fresh_odom):
+            return
+        if not dec.complete():
+            js_ns, odom_ns = dec.js_ns, dec.odom_ns
+            if js_ns is not None and odom_ns is not None:
+                if self.mode == "lockstep":
+                    self.reject(Reason.STATE_STAMP_MISMATCH)
+                else:  # realtime: the depth-1 readers skipped to a newer sample on one stream only
+                    self.events.add("torn_state")
+            # keep the newer half: its other half may still come (unparseable halves are dropped)
+            self._fresh_js = js_ns is not None and (odom_ns is None or js_ns > odom_ns)
+            self._fresh_odom = odom_ns is not None and (js_ns is None or odom_ns > js_ns)
+            return
+        self._fresh_js = self._fresh_odom = False
+        t_ns, ok = dec.js_ns, dec.valid()
+        if self.mode == "lockstep":
+            self._lockstep_state(t_ns, ok)
+        else:
+            self._realtime_state(t_ns, ok)
+
+    def _store_state(self, t_ns: int, ok: bool) -> None:
+        if ok:
+            q, v = self.decoder.state()
+            self._q[:], self._v[:] = q, v
+        self.state_ns, self.state_ok = t_ns, ok
+        self.state_wall = self.clock()
+
+    def _lockstep_state(self, t_ns: int, ok: bool) -> None:
+        """Lockstep: answer the state of t (now, or once the window covers it)."""
+        if t_ns == self._answer_ns:  # the sim re-offers the state answered last: the same answer again
+            self.events.add("reoffer_answered")
+            self._answer(t_ns, self._answer_tau)
+            return
+        if t_ns == self.pending_ns:  # re-offered while it waits for the window
+            self.events.add("reoffer_pending")
+            return
+        last = self._answer_ns
+        if last is not None and 0 < t_ns < last:  # only a reset (t = 0) goes back
+            self.reject(Reason.STATE_STAMP_PAST)
+            return
+        self._store_state(t_ns, ok)
+        if self.on_state is not None:
+            self.on_state(t_ns)
+        if self.pending_ns is not None:  # the sim moved on (a reset) while a state waited for the window
+            self.events.add("superseded_state")
+            self.pending_ns = None
+        if not ok:
+            self._answer(t_ns, None)
+            return
+        self._try_tick(t_ns)
+
+    def _realtime_state(self, t_ns: int, ok: bool) -> None:
+        """Realtime: keep the newest state; the sim-time timer ticks on it when its time is due."""
+        if self.state_ns is not None and 0 < t_ns < self.state_ns:
+            self.reject(Reason.STATE_STAMP_PAST)
+            return
+        self._store_state(t_ns, ok)
+        if self.on_state is not None:  # the state of t_k says sim time reached t_k: tick now if due
+            self.on_state(t_ns)
+
+    def _due_ns(self) -> int:
+        """The time a window must cover: the state waiting for it, else the next tick (0 before any state)."""
+        if self.pending_ns is not None:
+            return self.pending_ns
+        return self.state_ns + self.period_ns if self.state_ns is not None else 0
+
+    def on_reference(self, raw: bytes, seq: int | None, now_ns: Callable[[], int] | None = None) -> None:
+        """A /reference preview window (``now_ns``: the realtime tick's clock, for a state waiting for it)."""
+        if not self.ref_partner.admit(seq, self.clock()):
+            self.reject(Reason.FOREIGN_PUBLISHER)
+            return
+        window, reason = self.read_reference(raw)
+        if reason:
+            self.reject(reason)
+            return
+        t = self._due_ns()
+        if not window.covers(t) and self.window is not None and self.window.covers(t):
+            self.reject(Reason.REFERENCE_NOT_COVERING)  # never replaces a window that covers now
+            return
+        self.window = window
+        if self.pending_ns is not None:
+            if self.mode == "lockstep":
+                self._try_tick(self.pending_ns)
+            elif now_ns is not None:
+                self.on_timer(now_ns())
+
+    # -- ticks ------------------------------------------------------------------------------------------------
+    def _try_tick(self, t_ns: int) -> None:
+        """Lockstep: tick now if the window covers t, else wait for the next window."""
+        ref = self.window.sample(t_ns) if self.window is not None else None
+        if ref is None:
+            if self.pending_ns != t_ns and self.window is None:
+                self.events.add("reference_first_wait")  # start-up: the first window is not in yet
+                self.log.info(f"waiting for the first /reference window (t = {t_ns * 1e-9:.6f} s)")
+            elif self.pending_ns != t_ns:
+                n = self.events.add("reference_wait")
+                if log_due(n):
+                    self.log.warning(f"waiting for a /reference window that covers t = {t_ns * 1e-9:.6f} s "
+                                     f"({n} waits so far)")
+            self.pending_ns = t_ns
+            return
+        self.pending_ns = None
+        self._tick(t_ns, ref)
+
+    def on_timer(self, now_ns: int) -> None:
+        """Realtime: the law at rate_hz on the newest state, or zero effort (stale / invalid / no window);
+        ``now_ns`` is the tick's time (sim time, or the node clock)."""
+        if self.state_ns is None:
+            return  # nothing received yet: the sim's watchdog holds zero effort
+        t_ns = self.state_ns
+        self.stale = now_ns - t_ns > self.state_timeout * 1e9
+        if self.ticks == 0 and (self.stale or not self.state_ok):
+            return  # start-up: nothing until the law can run (the realtime sim waits for that answer)
+        if self.stale or not self.state_ok:
+            self.events.add("stale_state" if self.stale else "invalid_state")
+            self._answer(t_ns, None)
+            return
+        ref = self.window.sample(t_ns) if self.window is not None else None
+        if ref is None:
+            if self.ticks == 0:  # start-up: wait for a window covering the first state, publish nothing
+                if self.pending_ns is None:
+                    self.events.add("reference_first_wait")
+                self.pending_ns = t_ns
+                return
+            n = self.events.add("reference_not_covering")
+            if log_due(n):
+                self.log.error(f"/reference does not cover t = {t_ns * 1e-9:.6f} s: zero effort ({n} times so far)")
+            self._answer(t_ns, None)
+            return
+        self.pending_ns = None
+        if self.count_behind and now_ns - t_ns > BEHIND_PERIODS * self.period_ns:
+            self.behind += 1
+            self.lag_max_ns = max(self.lag_max_ns, now_ns - t_ns)
+        self._tick(t_ns, ref)
+
+    # -- the report -------------------------------------------------------------------------------------------
+    def check_silent(self, now_s: float, report_period_s: float) -> bool:
+        """No state for a while on the wall clock (the sim died or stalled; with it sim time and the realtime
+        timer stop): True. Realtime, after the first tick, that is zero effort now (``silent_sim``)."""
+        silent = self.state_wall is not None and now_s - self.state_wall > max(self.state_timeout, report_period_s)
+        if silent and self.mode == "realtime" and self.ticks:
+            self.stale = True
+            self.events.add("silent_sim")
+            self._answer(self.state_ns, None)
+        return silent
+
+    def report(self, *, silent: bool = False, clock_error: str = "", skipped: int = 0,
+               name: str = "") -> tuple[int, str, list[tuple[str, str]]]:
+        """(level, message, key-values) of the loop since the last report (the /diagnostics status)."""
+        stale = self.stale or silent
+        values = [("controller", name or self.ctrl.name), ("mode", self.mode), ("ticks", str(self.ticks)),
+                  ("stale", str(stale)), ("waiting_for_reference", str(self.pending_ns is not None)),
+                  ("window_end_s", f"{self.window.end_ns * 1e-9:.6f}" if self.window else "none"),
+                  ("sim_pairings", str(self.js_partner.pairings)), ("clock_error", clock_error),
+                  ("law_failures", str(self.law_failures)), ("law_failure_signal", self.law_failure_signal),
+                  *self._lag_report(skipped), *self.stats.report(), *self.rejected.items_as("rejected"),
+                  *self.events.items_as("events")]
+        behind = self.behind_fraction
+        failures, self._law_failures0 = self.law_failures - self._law_failures0, self.law_failures
+        level, message = OK, "running"
+        if clock_error:
+            level, message = ERROR, clock_error
+        elif failures:
+            level, message = ERROR, (f"law failures: {failures} ticks with a non-finite τ_cmd since the last report "
+                                     f"(zero effort; first non-finite signal {self.law_failure_signal or '?'})")
+        elif self.pending_ns is not None:
+            level, message = WARN, "waiting for /reference"
+        elif stale:
+            level, message = WARN, "stale state: zero effort"
+        elif behind > 0.10:
+            level, message = ERROR, f"behind: {behind:.0%} of the ticks on an old state"
+        elif behind > 0.01:
+            level, message = WARN, f"behind: {behind:.0%} of the ticks on an old state"
+        elif self.state_ns is None:
+            message = "no state yet"
+        return level, message, values
+
+    def _lag_report(self, skipped: int) -> list[tuple[str, str]]:
+        """Realtime: ticks behind and skipped, since start and in this report window (then reset)."""
+        if self.mode != "realtime":
+            self.behind_fraction = 0.0
+            return []
+        ticks = self.ticks - self._ticks0
+        late = (self.behind - self._behind0) + (skipped - self._skipped0)
+        self.behind_fraction = late / max(ticks + skipped - self._skipped0, 1)
+        out = [("ticks_behind", str(self.behind)), ("ticks_skipped", str(skipped)),
+               ("behind_fraction", f"{self.behind_fraction:.4f}"), ("lag_max_ms", f"{self.lag_max_ns * 1e-6:.3f}")]
+        self._behind0, self._skipped0, self._ticks0, self.lag_max_ns = self.behind, skipped, self.ticks, 0
+        return out

@@ -1,0 +1,78 @@
+"""The sim node's start condition, read from the ROS graph (docs/protocol.md, "Start").
+
+A sim starts once its own streams are matched by every subscriber the graph shows, a controller (a node that
+publishes joint_commands and reads both state topics) is matched (lockstep, or realtime with
+``wait_for_controller``), every node named in ``wait_for_subscribers`` reads every stream of the closed loop,
+all that has held for ``START_SETTLE_S`` (DDS matching settles), and no other sim publishes /clock on the
+domain (:func:`wmm_control.nodes.graph.clock_error`: then the sim refuses to start).
+"""
+
+from __future__ import annotations
+
+import time
+
+from wmm_control.nodes import qos
+from wmm_control.nodes.graph import clock_error
+from wmm_control.protocol import START_SETTLE_S
+
+__all__ = ["StartGate"]
+
+
+class StartGate:
+    """The start condition of the sim ``node`` with its publishers ``own`` (topic → publisher) and its stamped
+    command subscription ``commands``."""
+
+    def __init__(self, node, own: dict, commands, *, wait_controller: bool, wait_for_subscribers) -> None:
+        self.node, self.own, self.commands = node, own, commands
+        self.wait_controller = wait_controller
+        self.wait_for_subscribers = list(wait_for_subscribers)
+        self._ready_since: float | None = None
+        self.waiting_for = "start"
+        self.clock_error = ""
+
+    def missing(self) -> str:
+        """What the start still waits for ('' = nothing)."""
+        node = self.node
+        for topic, pub in self.own.items():
+            if pub.get_subscription_count() < len(node.get_subscriptions_info_by_topic(topic)):
+                return f"DDS to match the subscribers of {topic}"
+        if self.wait_controller:
+            pubs = node.get_publishers_info_by_topic(qos.JOINT_COMMANDS)
+            if not pubs:
+                return f"a controller publishing {qos.JOINT_COMMANDS}"
+            if self.commands.get_publisher_count() < len(pubs):
+                return f"DDS to match the publishers of {qos.JOINT_COMMANDS}"
+            # a controller: a publisher of joint_commands that also reads both state topics (others, e.g. a
+            # stray `ros2 topic pub`, are not waited for: their commands are refused as foreign)
+            readers = [{i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
+                       for topic in (qos.JOINT_STATES, qos.ODOM)]
+            if not {i.node_name for i in pubs} & readers[0] & readers[1]:
+                return f"a node publishing {qos.JOINT_COMMANDS} to subscribe to {qos.JOINT_STATES} and {qos.ODOM}"
+        for name in self.wait_for_subscribers:
+            for topic in qos.STACK_STREAMS:
+                if name not in {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}:
+                    return f"{name} to subscribe to {topic}"
+        return ""
+
+    def check(self) -> str | None:
+        """None when the sim may start now; else what it waits for ('refused' after a clock_error: another sim).
+        Logs each new thing it waits for."""
+        missing = self.missing()
+        now = time.monotonic()
+        if not missing:
+            self._ready_since = self._ready_since or now
+            if now - self._ready_since < START_SETTLE_S:
+                missing = "discovery to settle"
+        else:
+            self._ready_since = None
+        if not missing:
+            self.clock_error = clock_error(self.node)
+            if self.clock_error:
+                return "refused"
+        if missing:
+            if missing != self.waiting_for:
+                self.node.get_logger().info(f"waiting for {missing}")
+                self.waiting_for = missing
+            return missing
+        self.waiting_for = ""
+        return None

@@ -1,7 +1,9 @@
 """Headless closed loop: plant, reference and controller in one process through the library objects.
 
-This is the path `wmm run` takes, and the one the ROS nodes reproduce over DDS (lockstep). Per control step
-k (t_k = k dt): read the plant state, sample the reference, compute τ, step the plant, log one row. A step
+This is the path `wmm run` takes, and the one the ROS nodes reproduce over DDS (lockstep): the same two loop
+cores as the nodes, :class:`wmm_sim.stepper.SimStepper` (the plant, the one clip) and
+:class:`wmm_control.control.loop.ControlLoop` (the law tick), driven directly. Per control step k (t_k = k dt):
+read the plant state, sample the reference, the law's tick, step the plant, log one row. A step
 whose law failed (non-finite τ_cmd: zero effort) is logged as it is; the metrics count it (``law_failures``)
 and name the first non-finite signal of the first one.
 """
@@ -15,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from wmm_control.control import make_controller
+from wmm_control.control.loop import ControlLoop
 from wmm_control.errors import ConfigError
 from wmm_control.metrics import compute_metrics
 from wmm_control.model.robot import RobotModel, build_robot
@@ -23,6 +26,7 @@ from wmm_control.progress import progress
 from wmm_control.reference import make_trajectory
 from wmm_control.scenario import Scenario
 from wmm_sim.plants import make_plant
+from wmm_sim.stepper import SimStepper
 
 __all__ = ["Experiment", "build_experiment", "run", "TIMESERIES_KEYS"]
 
@@ -94,15 +98,15 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
     T_, Q_, V_, Y_, YD_, E_ = ts["t"], ts["q"], ts["v"], ts["y"], ts["y_d"], ts["e"]
     MU_, EPS_, Z_, TAU_, TAUC_ = ts["mu"], ts["eps"], ts["z"], ts["tau"], ts["tau_cmd"]
     WN_, VN_, AL_ = ts["W_norm"], ts["V_norm"], ts["alpha"]
-    step, sample, plant_step = ctrl.step, traj.sample, plant.step
+    stepper, loop = sim_stepper(exp), control_loop(exp)
+    law_step, sample, plant_step = loop.law_step, traj.sample, stepper.step
     wall0 = time.perf_counter()
     dt = plant.dt
-    failure = None  # the first non-finite signal of the law's first failure
     for k in range(N):
         t = k * dt
         q, v = plant.q, plant.v
         y_d, yd_dot, yd_ddot = sample(t)
-        tau, diag = step(t, q, v, y_d, yd_dot, yd_ddot)
+        tau, diag = law_step(t, q, v, y_d, yd_dot, yd_ddot)
         T_[k] = t
         Q_[k], V_[k] = q, v
         Y_[k], YD_[k], E_[k] = diag.y, y_d, diag.e
@@ -110,10 +114,9 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
         TAUC_[k] = diag.tau_cmd
         WN_[k], VN_[k], AL_[k] = diag.W_norm, diag.V_norm, diag.alpha
         TAU_[k] = plant_step(tau)
-        if not diag.ok and failure is None:
-            failure = diag.failure
         if bar is not None and (k + 1) % 500 == 0:
             bar.update(500)
+    failure = loop.first_law_failure  # the first non-finite signal of the law's first failure
     wall = time.perf_counter() - wall0
     if bar is not None:
         bar.update(N % 500)
@@ -125,6 +128,20 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
                               outputs=exp.nominal.outputs.output_names, actuators=list(exp.nominal.desc.actuators),
                               wall_s=wall, extra=extra, law_failure_signal=failure or "")
     return ts, metrics
+
+
+def sim_stepper(exp: Experiment) -> SimStepper:
+    """The experiment's plant in the sim's loop (the one clip; no outbox: the runner logs the state itself)."""
+    desc = exp.nominal.desc
+    return SimStepper(exp.plant, mode="lockstep", steps=exp.steps, outbox=None, actuators=list(desc.actuators),
+                      order=np.arange(desc.p))
+
+
+def control_loop(exp: Experiment) -> ControlLoop:
+    """The experiment's law in the controller's loop (the runner calls its law_step on the plant's state)."""
+    ctl = exp.scenario.controller
+    return ControlLoop(exp.controller, outputs=exp.nominal.outputs.output_names, nq=exp.nominal.desc.nq,
+                       mode="lockstep", period_ns=int(round(1e9 / ctl["rate_hz"])), outbox=None)
 
 
 def save(out: Path, ts: dict, metrics: dict) -> None:

@@ -30,6 +30,7 @@ end of the run, before the host's end-of-run handshake.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Any, Callable, Protocol
@@ -171,9 +172,10 @@ class SimStepper:
     def apply(self, tau) -> np.ndarray:
         """The effort the plant gets for ``tau``: finite, of the actuators' length, within ±tau_limit."""
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != self._zero.shape or not np.isfinite(tau).all():
+        if tau.shape != self._zero.shape or not math.isfinite(sum(tau.tolist())):  # (any NaN or ±inf: not finite)
             return self._zero
-        return np.minimum(np.maximum(tau, -self.tau_limit), self.tau_limit)
+        limit = self.tau_limit
+        return np.minimum(np.maximum(tau, -limit), limit)
 
     def step(self, tau) -> np.ndarray:
         """One plant step under ``tau`` (clipped); returns the effort applied. PlantError propagates (the headless

@@ -167,15 +167,15 @@ def test_bad_reference_is_refused_and_a_late_one_is_waited_for(context):
         assert sim.stamps == [far] and sim.echoes == [sim.echo(far)]
         sim.send(40_000 * MS)  # waits again ...
         sim.spin_until(lambda: False, 0.2)
-        assert sim.controller._pending_ns == 40_000 * MS and sim.controller.events.get("reference_wait") == 2
+        assert sim.controller.loop.pending_ns == 40_000 * MS and sim.controller.events.get("reference_wait") == 2
         sim.send(40_001 * MS)  # ... and is superseded (never answered): this one waits
         assert sim.spin_until(lambda: sim.controller.events.get("superseded_state") == 1)
         sim.spin_until(lambda: False, 0.2)
-        assert len(sim.commands) == 1 and sim.controller._pending_ns == 40_001 * MS
+        assert len(sim.commands) == 1 and sim.controller.loop.pending_ns == 40_001 * MS
         sim.tick_clock(40_001 * MS)  # a window from 40.001 s covers it
         assert sim.spin_until(lambda: len(sim.commands) == 2)
         assert sim.stamps == [far, 40_001 * MS] and sim.echoes[1] == sim.echo(40_001 * MS)
-        assert np.all(np.abs(sim.commands[1]) > 0) and sim.controller._pending_ns is None
+        assert np.all(np.abs(sim.commands[1]) > 0) and sim.controller.loop.pending_ns is None
         sim.spin_until(lambda: False, 0.2)
         assert len(sim.commands) == 2  # the superseded state of 40 s: no answer, ever
     finally:
@@ -192,7 +192,7 @@ def test_realtime_controller_zeroes_effort_on_stale_state(context):
         assert sim.commands == []  # nothing before the first law tick (there is no state yet)
         sim.send(0)
         sim.tick_clock(0)
-        sim.spin_until(lambda: sim.controller._state_ns is not None)
+        sim.spin_until(lambda: sim.controller.loop.state_ns is not None)
         for k in range(1, 30):  # 29 ms of sim time with the state of t = 0
             sim.tick_clock(k * MS)
             sim.spin_until(lambda: False, 0.005)

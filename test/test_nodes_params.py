@@ -168,13 +168,13 @@ def test_sim_torque_limit_can_be_lowered_live():
     scn = load_scenario(CONFIG, ["sim.duration=10.0"])
     with InProcessStack(scn) as stack:
         paused_after(stack, 5)
-        assert np.max(np.abs(stack.sim._tau_applied)) == pytest.approx(20.0)  # saturated at the start
+        assert np.max(np.abs(stack.sim.stepper.tau_applied)) == pytest.approx(20.0)  # saturated at the start
         results = set_params(stack, "wmm_sim", {"limits.torque": 5.0})
         assert results[0].successful, results[0].reason
         pause(stack, False)
         k = stack.sim.k
         assert stack.spin_until(lambda: stack.sim.k >= k + 5)
-        assert np.max(np.abs(stack.sim._tau_applied)) == pytest.approx(5.0)
+        assert np.max(np.abs(stack.sim.stepper.tau_applied)) == pytest.approx(5.0)
         results = set_params(stack, "wmm_sim", {"limits.torque": 30.0})
         assert not results[0].successful and "only be lowered" in results[0].reason
         results = set_params(stack, "wmm_sim", {"mode": "realtime"})

@@ -115,16 +115,16 @@ def test_watchdog_zeroes_effort_when_commands_stop(kind):
         # for a moment, so "applied" is waited for, not sampled once)
         # what the sim applied last (the test's own /joint_states subscriber, spun once per message beside a 1 kHz
         # stepping thread, can lag the stream by many steps)
-        applied = lambda: not sim.watchdog_active and list(sim._tau_applied) == COMMAND  # noqa: E731
+        applied = lambda: not sim.watchdog_active and list(sim.stepper.tau_applied) == COMMAND  # noqa: E731
         spin_for(executor, 0.5)
-        assert spin_until(executor, applied, 5.0), (sim.k, sim.watchdog_active, sim._tau_applied)
+        assert spin_until(executor, applied, 5.0), (sim.k, sim.watchdog_active, sim.stepper.tau_applied)
         assert COMMAND in efforts  # and the state messages carry it
         assert sim.k > 0 and sim.started
         assert sim.rejected == {}
         sending[0] = False
         spin_for(executor, 0.4)
         assert sim.watchdog_active
-        assert list(sim._tau_applied) == [0.0] * 4
+        assert list(sim.stepper.tau_applied) == [0.0] * 4
         end = time.monotonic() + 3.0
         while time.monotonic() < end and not any(
                 kv.key == "watchdog_active" and kv.value == "True" for d in diags for kv in d.status[0].values):
@@ -134,7 +134,7 @@ def test_watchdog_zeroes_effort_when_commands_stop(kind):
         assert status and "watchdog" in status[-1].message
         sending[0] = True
         spin_for(executor, 0.3)
-        assert spin_until(executor, applied, 5.0), (sim.watchdog_active, sim._tau_applied)
+        assert spin_until(executor, applied, 5.0), (sim.watchdog_active, sim.stepper.tau_applied)
         # the stop above tripped it (a trip at start, before the first command, depends on start-up order)
         assert sim.events["watchdog_trips"] >= 1
         assert sim.rejected == {}

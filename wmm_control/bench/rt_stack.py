@@ -7,7 +7,7 @@ previous step), written to ``$WMM_BENCH_RT_OUT``. Run as ``python -m wmm_control
 
 from __future__ import annotations
 
-from wmm_control.bench.rt_sim import RecordingSimNode
+from wmm_control.bench.rt_sim import attach
 from wmm_control.nodes.stack_node import main as stack_main
 
 __all__ = ["main"]
@@ -15,7 +15,7 @@ __all__ = ["main"]
 
 def main(args: list[str] | None = None) -> int:
     """Entry point (same arguments as stack_node)."""
-    return stack_main(args, sim_class=RecordingSimNode)
+    return stack_main(args, on_sim=attach)
 
 
 if __name__ == "__main__":

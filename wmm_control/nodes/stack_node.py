@@ -32,14 +32,11 @@ __all__ = ["main", "build_stack", "NODE_NAMES"]
 NODE_NAMES = ("wmm_sim", "wmm_reference", "wmm_controller")
 
 
-def build_stack(context=None, *, sim_class=None):
-    """(sim, reference, controller) nodes in ``context`` (parameters from the context's arguments);
-    ``sim_class``: a SimNode subclass (the bench's recording sim)."""
+def build_stack(context=None):
+    """(sim, reference, controller) nodes in ``context`` (parameters from the context's arguments)."""
     from wmm_control.nodes.controller_node import ControllerNode
     from wmm_control.nodes.reference_node import ReferenceNode
     from wmm_sim.nodes.sim_node import SimNode
-
-    SimNode = sim_class or SimNode  # noqa: N806
 
     nodes = []
     try:
@@ -79,13 +76,16 @@ def _spin(executor, nodes) -> int:
     return int(sim.exit_code)
 
 
-def main(args: list[str] | None = None, *, sim_class=None) -> int:
+def main(args: list[str] | None = None, *, on_sim=None) -> int:
     """``ros2 run wmm_control stack_node --ros-args --params-file FILE``: exit code as the sim node's (0 after a
     normal end, SIGINT or SIGTERM; 1 on a plant error; 2 for a refused configuration, one line).
-    Node-specific overrides take the node's name: ``-p wmm_sim:duration:=3.0``."""
+    Node-specific overrides take the node's name: ``-p wmm_sim:duration:=3.0``; ``on_sim(sim)`` is called with the
+    sim node once built (the bench attaches its recording)."""
 
     def build():
-        sim, reference, controller = build_stack(sim_class=sim_class)
+        sim, reference, controller = build_stack()
+        if on_sim is not None:  # (the bench: an observer of the sim's stepper)
+            on_sim(sim)
         return controller, reference, sim  # destroyed in this order: the sim last (its end-of-run handshake)
 
     return run_main("stack_node", build, args, spin=_spin)

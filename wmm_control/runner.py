@@ -14,15 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from wmm_control.control import make_controller
+from wmm_control.control import Controller, make_controller
 from wmm_control.errors import ConfigError
 from wmm_control.metrics import compute_metrics
 from wmm_control.model.robot import RobotModel, build_robot
 from wmm_control.outputs import make_dir, write_file
 from wmm_control.progress import progress
-from wmm_control.reference import make_trajectory
+from wmm_control.reference import Trajectory, make_trajectory
 from wmm_control.scenario import Scenario
-from wmm_sim.plants import make_plant
+from wmm_sim.plants import Plant, make_plant
 
 __all__ = ["Experiment", "build_experiment", "run", "TIMESERIES_KEYS"]
 
@@ -35,9 +35,9 @@ class Experiment:
 
     scenario: Scenario
     nominal: RobotModel
-    controller: object
-    plant: object
-    trajectory: object
+    controller: Controller
+    plant: Plant
+    trajectory: Trajectory
     steps: int
 
 

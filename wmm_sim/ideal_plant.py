@@ -23,7 +23,8 @@ __all__ = ["IdealPlant"]
 
 
 class IdealPlant:
-    """Plant contract: ``reset()``, ``step(tau) -> tau_applied``, ``t``, ``q``, ``v``, ``wheel_angles``."""
+    """The exact-model plant; contract :class:`wmm_sim.plants.Plant` (``reset()``, ``step(tau) -> tau_applied``,
+    ``t``, ``q``, ``v``, ``wheel_angles``, ``dt``, ``tau_max``, ``robot``, ``name``)."""
 
     name = "ideal"
 

@@ -53,8 +53,9 @@ _TWO_PI = 2.0 * math.pi
 
 
 class MujocoPlant:
-    """Plant contract: ``reset()``, ``step(tau) -> tau_applied``, ``t``, ``q``, ``v``, ``wheel_angles``, ``dt``,
-    ``robot`` (the true model, without the payload), ``name``, ``tau_max``, ``extra_metrics()``.
+    """Contract :class:`wmm_sim.plants.Plant` and :class:`~wmm_sim.plants.PlantMetrics`: ``reset()``,
+    ``step(tau) -> tau_applied``, ``t``, ``q``, ``v``, ``wheel_angles``, ``dt``, ``robot`` (the true model,
+    without the payload), ``name``, ``tau_max``, ``extra_metrics()``.
 
     Parameters
     ----------

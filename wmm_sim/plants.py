@@ -1,20 +1,63 @@
-"""Plant factory: the sim node's `plant` parameter → a plant object (same contract for all).
+"""Plant factory: the sim node's `plant` parameter → a plant object, and the contract every plant keeps.
 
-Plant contract: ``reset()``; ``step(tau) -> tau_applied`` advances ``dt`` under the saturated torque;
-attributes ``t`` [s], ``q`` = [x, y, φ, γ, q_r], ``v`` = [η, γ̇, q̇_r], ``wheel_angles`` [rad], ``dt``,
-``robot`` (the true model), ``name``.
+:class:`Plant` is that contract, written as a :class:`typing.Protocol` (checked in test/test_contracts.py for
+every plant in :data:`PLANTS`, by name, signature and one real step). Optional members, read with ``hasattr``
+by their callers: ``extra_metrics()`` (:class:`PlantMetrics`: MuJoCo's slip figures for metrics.json),
+``disturbance`` (replaced live by the sim node on a ``disturbance.*`` parameter change) and ``wheel_rates``
+[rad/s] (a plant that measures them; otherwise the sim derives them from ``robot`` and (q, v)).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+
 from wmm_control.errors import ConfigError
 
-__all__ = ["make_plant", "PLANTS"]
+if TYPE_CHECKING:
+    import numpy as np
+
+    from wmm_control.model.robot import RobotModel
+
+__all__ = ["Plant", "PlantMetrics", "make_plant", "PLANTS"]
 
 PLANTS = ("ideal", "mujoco")
 
 
-def make_plant(sim_params: dict):
+@runtime_checkable
+class Plant(Protocol):
+    """A simulated robot stepped at a fixed period under a zero-order-hold torque.
+
+    The state attributes are the controller's coordinates (:mod:`wmm_control.model.kinematics`), read after
+    every ``step``; callers may keep the arrays (a step replaces them, it does not write into them).
+    """
+
+    name: str  #: the value of the sim's ``plant`` parameter that builds it ("ideal", "mujoco")
+    dt: float  #: [s] the period one ``step`` advances
+    t: float  #: [s] plant time, 0 after ``reset()``
+    q: np.ndarray  #: (nq,) = [x, y, φ, γ, q_r]: [m], [m], [rad] world frame; [rad] joint angles
+    v: np.ndarray  #: (p,) = [η, γ̇, q̇_r]: the platform's pseudo-velocities (8), [rad/s] joint rates
+    wheel_angles: np.ndarray  #: (n_wheels,) [rad] wheel spin angles, description order, 0 at reset
+    tau_max: np.ndarray  #: (p,) [N·m] the actuators' saturation, min(limits.torque, the file's ctrlrange)
+    robot: RobotModel  #: the true model (unscaled; MuJoCo: without the payload)
+
+    def reset(self) -> None:
+        """Back to q0 at rest, t = 0."""
+
+    def step(self, tau: np.ndarray) -> np.ndarray:
+        """Advance ``dt`` under τ_a (p,) [N·m], actuator order, saturated at ±tau_max (a non-finite or
+        wrongly shaped τ_a applies zero effort); returns the (p,) torque actually applied. Raises
+        :class:`~wmm_control.errors.PlantError` when the state becomes non-finite."""
+
+
+@runtime_checkable
+class PlantMetrics(Protocol):
+    """The optional part of the contract: figures of the run that only this plant can give."""
+
+    def extra_metrics(self) -> dict[str, float]:
+        """Keys added to metrics.json at the end of a run (e.g. the wheels' slip)."""
+
+
+def make_plant(sim_params: dict) -> Plant:
     """Build the plant named by sim_params['plant'] on the true (unscaled) robot model."""
     kind = sim_params["plant"]
     if kind == "ideal":

@@ -1,8 +1,9 @@
 r"""The proposed controller (52): neural adaptive feedback-linearising PID on the PPF-transformed error.
 
-Contract (every controller here): ``step(t, q, v, y_d, yd_dot, yd_ddot) -> (tau_a, Diagnostics)`` with the
-adaptive state explicit in ``self.state`` (save / restore / compare) and advanced by one control period
-per call. ``tau_a`` is in the robot file's actuator order, saturated at ``limits.torque``, always finite.
+Contract (every controller here: :class:`wmm_control.control.Controller`):
+``step(t, q, v, y_d, yd_dot, yd_ddot) -> (tau_a, Diagnostics)`` with the adaptive state explicit in
+``self.state`` (save / restore / compare) and advanced by one control period per call. ``tau_a`` is in the
+robot file's actuator order, saturated at ``limits.torque``, always finite.
 
 Per step:
 
@@ -57,7 +58,8 @@ LAW_SIGNALS = {
 
 @dataclass
 class AdaptiveState:
-    """Everything the controller integrates: Ŵ, V̂, α̂ and ∫ε (baseline (71): θ̂ and ∫e in the same slots).
+    """Everything (52) integrates: Ŵ (34), V̂ (35), α̂ (36) and ∫ε (the comparison law (71) has its own,
+    :class:`~wmm_control.control.passivity_arc.PassivityARCState`).
 
     (52) advances these arrays in place each step (C-contiguous float64); ``copy()`` gives a snapshot.
     """
@@ -161,6 +163,11 @@ class NeuralPPFController:
         self._blocks = tuple(slice(i * p, (i + 1) * p) for i in (K.O_Y, K.O_E, K.O_MU, K.O_EPS, K.O_Z, K.O_TAU_CMD,
                                                                  K.O_TAU, K.O_VIOLATED))
         self._work, self._LU = np.zeros((K.WORK_ROWS, p)), np.empty((p, p))
+
+    @property
+    def n_alpha(self) -> int:
+        """The entries of α̂ (36), one per entry of Y = [‖R_T‖, 1] (33): what ``Diagnostics.alpha`` carries."""
+        return self.alpha0.size
 
     def reset(self) -> None:
         """Adaptive state to its initial value: Ŵ(0) = 0, V̂(0) seeded, α̂(0) = α_0, ∫ε = 0."""

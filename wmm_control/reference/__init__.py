@@ -1,5 +1,5 @@
-"""Desired output trajectories y_d(t) with analytic first and second derivatives."""
+"""Desired output trajectories y_d(t) with analytic first and second derivatives (contract: :class:`Trajectory`)."""
 
-from wmm_control.reference.trajectory import CircleTrajectory, make_trajectory
+from wmm_control.reference.trajectory import CircleTrajectory, Trajectory, make_trajectory
 
-__all__ = ["CircleTrajectory", "make_trajectory"]
+__all__ = ["Trajectory", "CircleTrajectory", "make_trajectory"]

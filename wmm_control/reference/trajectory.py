@@ -2,17 +2,34 @@ r"""Reference trajectories for the outputs y = [P_R, γ¹ | φ, q_r] (9).
 
 The circle: P_R,d(t) = c + r [cos(ω t + φ_0), sin(ω t + φ_0)], with exact ẏ_d and ÿ_d; the other outputs
 (γ¹ or the heading of (3,0), then the arm joints) hold constant targets (θ_d for the arm).
+
+:class:`Trajectory` is the contract every shape keeps (the reference parameter ``shape``'s choices), checked
+in test/test_contracts.py by name, signature and one real sample.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from wmm_control.errors import ConfigError
 
-__all__ = ["CircleTrajectory", "make_trajectory"]
+__all__ = ["Trajectory", "CircleTrajectory", "make_trajectory"]
+
+
+@runtime_checkable
+class Trajectory(Protocol):
+    """A desired output trajectory y_d(t) (p outputs, the order of (9)) with exact first and second derivatives."""
+
+    p: int  #: number of outputs
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """y_d(t), ẏ_d(t), ÿ_d(t), (p,) each, at t [s] (fresh arrays: callers may keep them)."""
+
+    def sample_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The samples at times (N,) [s] stacked, (N, p) each (a preview window)."""
 
 
 class CircleTrajectory:
@@ -51,7 +68,7 @@ class CircleTrajectory:
         return tuple(np.array([o[i] for o in out]) for i in range(3))  # type: ignore[return-value]
 
 
-def make_trajectory(params: dict, n_extra: int, n_arm: int) -> CircleTrajectory:
+def make_trajectory(params: dict, n_extra: int, n_arm: int) -> Trajectory:
     """The reference node's trajectory from its parameters (shape, center, radius, omega, phase0, …)."""
     if params["shape"] != "circle":
         raise ConfigError(f"shape: only 'circle' is implemented, got {params['shape']!r}")

@@ -61,15 +61,15 @@ class PassivityARCController:
         self.reset()
 
     def configure(self, params: dict) -> None:
-        """Validate and apply the baseline.* parameters (and rate, limits, PPF for the metrics)."""
+        """Validate and apply the baseline.* parameters (and rate, limits, PPF for the metrics), all or nothing.
+        Raises ConfigError."""
         p = self.p
-
-        self.Lam0, self.Lam1, self.K = (vector(params, k, p) for k in ("baseline.lambda0", "baseline.lambda1",
-                                                                       "baseline.k"))
-        self.Gamma_theta = vector(params, "baseline.gamma_theta", N_THETA, "entry of Y")
-        self.ppf = PPF(*(vector(params, f"ppf.{k}", p) for k in ("a", "b", "p", "mu0", "mu_inf", "lambda")))
+        gains = tuple(vector(params, k, p) for k in ("baseline.lambda0", "baseline.lambda1", "baseline.k"))
+        Gamma_theta = vector(params, "baseline.gamma_theta", N_THETA, "entry of Y")
+        ppf = PPF(*(vector(params, f"ppf.{k}", p) for k in ("a", "b", "p", "mu0", "mu_inf", "lambda")))
         if params["rate_hz"] <= 0:
             raise ConfigError(f"rate_hz: expected > 0, got {params['rate_hz']}")
+        (self.Lam0, self.Lam1, self.K), self.Gamma_theta, self.ppf = gains, Gamma_theta, ppf
         self.params = dict(params)
         self.dt = 1.0 / float(params["rate_hz"])
         self.tau_max = float(params["limits.torque"])

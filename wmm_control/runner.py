@@ -16,16 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from wmm_control.control import make_controller
+from wmm_control.control import Controller, make_controller
 from wmm_control.control.loop import ControlLoop
 from wmm_control.errors import ConfigError
 from wmm_control.metrics import compute_metrics
 from wmm_control.model.robot import RobotModel, build_robot
 from wmm_control.outputs import make_dir, write_file
 from wmm_control.progress import progress
-from wmm_control.reference import make_trajectory
+from wmm_control.reference import Trajectory, make_trajectory
 from wmm_control.scenario import Scenario
-from wmm_sim.plants import make_plant
+from wmm_sim.plants import Plant, make_plant
 from wmm_sim.stepper import SimStepper
 
 __all__ = ["Experiment", "build_experiment", "run", "TIMESERIES_KEYS"]
@@ -39,9 +39,9 @@ class Experiment:
 
     scenario: Scenario
     nominal: RobotModel
-    controller: object
-    plant: object
-    trajectory: object
+    controller: Controller
+    plant: Plant
+    trajectory: Trajectory
     steps: int
 
 
@@ -92,7 +92,7 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
     ts["t"] = np.zeros(N)
     ts["q"] = np.zeros((N, nq))
     ts["W_norm"], ts["V_norm"] = np.zeros(N), np.zeros(N)
-    ts["alpha"] = np.zeros((N, exp.controller.state.alpha.size))
+    ts["alpha"] = np.zeros((N, exp.controller.n_alpha))
     bar = _progress(N, exp.plant.dt, progress)
     # the rows of the log, bound once (no dict look-ups in the loop)
     T_, Q_, V_, Y_, YD_, E_ = ts["t"], ts["q"], ts["v"], ts["y"], ts["y_d"], ts["e"]

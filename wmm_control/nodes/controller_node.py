@@ -109,7 +109,7 @@ class ControllerNode(Node):
         int_pub = self.create_publisher(JointState, qos.INTERNALS, qos.INTERNALS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
         outbox = _Outbox(cmd_pub, JointCommandEncoder(order, self.actuators), int_pub,
-                         InternalsEncoder(self.outputs, self.actuators, self.ctrl.state.alpha.size, order),
+                         InternalsEncoder(self.outputs, self.actuators, self.ctrl.n_alpha, order),
                          array_pub, CommandEncoder(order) if array_pub is not None else None)
         self.loop = ControlLoop(self.ctrl, outputs=self.outputs, nq=desc.nq, mode=self.mode,
                                 period_ns=int(round(1e9 / P["rate_hz"])), outbox=outbox,

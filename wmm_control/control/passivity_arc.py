@@ -42,12 +42,6 @@ class PassivityARCState:
         """A deep copy."""
         return PassivityARCState(self.theta_hat.copy(), self.int_e.copy())
 
-    @property
-    def alpha(self) -> np.ndarray:
-        """θ̂ under the name the hosts read today for the width of the α series (``state.alpha.size``):
-        a bridge until they read the controller's ``n_alpha``."""
-        return self.theta_hat
-
 
 class PassivityARCController:
     """The law (71)."""

@@ -17,6 +17,7 @@ import numpy as np
 from wmm_control.control import make_controller
 from wmm_control.errors import ConfigError
 from wmm_control.metrics import compute_metrics
+from wmm_control.model.loaded import LoadedRobot, load_robot
 from wmm_control.model.robot import RobotModel, build_robot
 from wmm_control.outputs import make_dir, write_file
 from wmm_control.progress import progress
@@ -39,19 +40,22 @@ class Experiment:
     plant: object
     trajectory: object
     steps: int
+    robot: LoadedRobot  # the controller's robot file, loaded once (the plant's too when the sim names it)
 
 
 def build_experiment(scn: Scenario, duration: float | None = None) -> Experiment:
-    """Build and cross-check the plant, the controller's model and law, and the reference."""
+    """Build and cross-check the plant, the controller's model and law, and the reference (the robot file
+    loaded once, for all of them)."""
     sim, ref, ctl = scn.sim, scn.reference, scn.controller
-    nominal = build_robot(ctl["model.description"], ctl["model.theta_d"], ctl["model.nominal_scale"])
+    robot = load_robot(ctl["model.description"])
+    nominal = build_robot(robot, ctl["model.theta_d"], ctl["model.nominal_scale"])
     desc = nominal.desc
     for key, names in (("actuators", list(desc.actuators)), ("outputs", nominal.outputs.output_names)):
         if ctl[key] and list(ctl[key]) != names:
             raise ConfigError(f"wmm_controller: {key}: expected {names} (the headless runner uses the robot file's "
                               f"order), got {ctl[key]}")
     controller = make_controller(ctl, nominal)
-    plant = make_plant(sim)
+    plant = make_plant(sim, robot=robot)
     if plant.robot.p != nominal.p:
         raise ConfigError(f"the simulated robot has p = {plant.robot.p}, the controller's model p = {nominal.p}")
     if abs(plant.dt * ctl["rate_hz"] - 1.0) > 1e-9:
@@ -73,7 +77,7 @@ def build_experiment(scn: Scenario, duration: float | None = None) -> Experiment
     if not dur > 0:
         raise ConfigError(f"duration: expected > 0 s, got {dur}")
     steps = int(round(dur / plant.dt))
-    return Experiment(scn, nominal, controller, plant, traj, steps)
+    return Experiment(scn, nominal, controller, plant, traj, steps, robot)
 
 
 def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:

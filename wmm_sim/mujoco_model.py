@@ -1,7 +1,7 @@
 r"""The MuJoCo side of the robot file: compile it for the plant, and map its coordinates to the controller's.
 
 One robot file (MJCF) is simulated by MuJoCo and read by Pinocchio (:mod:`wmm_control.model.dynamics`).
-This module compiles it with the sim's own settings (physics step, actuator limits, the unmodelled payload)
+This module sets the compiled model (:mod:`wmm_control.model.loaded`: the file is parsed once) up with the sim's own settings (physics step, actuator limits, the unmodelled payload)
 and holds the index maps between MuJoCo's generalized coordinates and the controller's.
 
 Frames and coordinates (world z up; chassis body origin = P_o, body x forward, y left):
@@ -21,14 +21,15 @@ the no-slip least-squares projection onto the type's basis A(γ) = [Q(γ); bᵀ(
 
 from __future__ import annotations
 
+import copy
 import math
-
 from dataclasses import dataclass
 
 import numpy as np
 
 from wmm_control.errors import ConfigError, ModelError
 from wmm_control.model.description import RobotDescription
+from wmm_control.model.loaded import LoadedRobot, load_robot
 
 __all__ = ["MujocoIndex", "TwistProjection", "compile_model", "pinocchio_maps", "qpos_from_pinocchio", "velocity_map",
            "PAYLOAD_BODY"]
@@ -36,13 +37,15 @@ __all__ = ["MujocoIndex", "TwistProjection", "compile_model", "pinocchio_maps", 
 PAYLOAD_BODY = "wmm_payload"
 
 
-def compile_model(desc: RobotDescription, *, physics_dt: float, payload_mass: float, tau_max: np.ndarray):
-    """The robot file compiled for simulation.
+def compile_model(robot: LoadedRobot | RobotDescription, *, physics_dt: float, payload_mass: float,
+                  tau_max: np.ndarray):
+    """The robot's MuJoCo model set up for simulation: a copy of the one the LoadedRobot compiled (with a payload,
+    compiled from a copy of its spec), never the file parsed again.
 
     Parameters
     ----------
-    desc:
-        The robot description (its ``path`` is the MJCF compiled).
+    robot:
+        The loaded robot (a RobotDescription: its file is loaded now).
     physics_dt:
         MuJoCo's timestep [s] (sim parameter ``physics_dt``); overrides the file's ``<option timestep>``.
     payload_mass:
@@ -51,22 +54,22 @@ def compile_model(desc: RobotDescription, *, physics_dt: float, payload_mass: fl
     tau_max:
         Per actuator |τ| limit [N m] (robot-file actuator order): becomes each motor's ctrlrange.
     """
-    import mujoco
-
-    try:
-        spec = mujoco.MjSpec.from_file(str(desc.path))
-    except Exception as err:  # mujoco raises ValueError with the parser's message
-        raise ModelError(f"robot file {desc.path}: {err}") from err
-    spec.option.timestep = float(physics_dt)
+    loaded = load_robot(robot)
+    desc = loaded.description
     if payload_mass > 0.0:
+        spec = loaded.spec.copy()
+        spec.option.timestep = float(physics_dt)
         ee_body = _end_effector_body(spec, desc)
         site = ee_body.sites[0]
         ee_body.add_body(name=PAYLOAD_BODY, pos=np.array(site.pos, dtype=float), ipos=[0.0, 0.0, 0.0],
                          mass=float(payload_mass), inertia=[0.0, 0.0, 0.0], explicitinertial=True)
-    try:
-        model = spec.compile()
-    except Exception as err:
-        raise ModelError(f"robot file {desc.path}: MuJoCo cannot compile it for the plant: {err}") from err
+        try:
+            model = spec.compile()
+        except Exception as err:
+            raise ModelError(f"robot file {desc.path}: MuJoCo cannot compile it for the plant: {err}") from err
+    else:  # byte for byte the model the spec compiles with this timestep
+        model = copy.deepcopy(loaded.mj_model)
+        model.opt.timestep = float(physics_dt)
     if model.nu != len(tau_max):
         raise ModelError(f"robot file {desc.path}: {model.nu} actuators, expected {len(tau_max)}")
     model.actuator_ctrllimited[:] = 1

@@ -42,6 +42,7 @@ import numpy as np
 from numba import njit
 
 from wmm_control.errors import ConfigError, ModelError, PlantError
+from wmm_control.model.loaded import LoadedRobot, load_robot
 from wmm_control.model.robot import build_robot
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.mujoco_model import MujocoIndex, TwistProjection, compile_model
@@ -61,16 +62,19 @@ class MujocoPlant:
     sim_params:
         The sim node's flat parameters (``dt``, ``physics_dt``, ``model.description``, ``q0``,
         ``limits.torque``, ``disturbance.*``, ``payload.mass``).
+    robot:
+        The robot file loaded already, used when it is the one ``model.description`` names (else it is loaded
+        here): the plant's MuJoCo model is a copy of its compiled model, its true model its Pinocchio model.
     """
 
     name = "mujoco"
 
-    def __init__(self, sim_params: dict):
+    def __init__(self, sim_params: dict, *, robot: LoadedRobot | None = None):
         import mujoco
 
         self._mj = mujoco
-        desc_path = sim_params["model.description"]
-        robot = build_robot(desc_path, [0.0] * _n_arm(desc_path))  # θ_d does not matter for the plant
+        loaded = load_robot(sim_params["model.description"], share=robot)
+        robot = build_robot(loaded, [0.0] * loaded.description.n)  # θ_d does not matter for the plant
         desc = robot.desc
         self.robot = robot
         self.dt = float(sim_params["dt"])
@@ -90,7 +94,7 @@ class MujocoPlant:
         if not self.payload_mass >= 0.0:
             raise ConfigError(f"payload.mass: expected >= 0 kg, got {self.payload_mass}")
 
-        self.model = compile_model(desc, physics_dt=self.physics_dt, payload_mass=self.payload_mass,
+        self.model = compile_model(loaded, physics_dt=self.physics_dt, payload_mass=self.payload_mass,
                                    tau_max=self.tau_max)
         self.data = mujoco.MjData(self.model)
         self.index = idx = MujocoIndex.build(self.model, desc)
@@ -397,12 +401,6 @@ class MujocoPlant:
         """Plant-specific entries of metrics.json: ``lateral_slip_rms`` (conventional wheels, sideways) and
         ``rolling_slip_rms`` (every wheel, along its heading) [m/s]."""
         return {"lateral_slip_rms": self.lateral_slip_rms(), "rolling_slip_rms": self.rolling_slip_rms()}
-
-
-def _n_arm(desc_path: str) -> int:
-    from wmm_control.model.description import load_description
-
-    return load_description(desc_path).n
 
 
 def _yaw_of(quat: np.ndarray) -> float:

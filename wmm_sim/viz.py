@@ -1,7 +1,7 @@
 """The robot as its robot file draws it, for RViz2 and Foxglove (ROS-free: the sim node turns it into markers).
 
-:class:`RobotGeometry` loads the MuJoCo model of the one robot file (the file the plant simulates and the
-controller's model is built from), puts it at the plant's state — q = [x, y, φ, γ, q_r] and the wheel spin
+:class:`RobotGeometry` takes a copy of the MuJoCo model of the one robot file, as it was loaded
+(:mod:`wmm_control.model.loaded`: the file the plant simulates and the controller's model is built from), puts it at the plant's state — q = [x, y, φ, γ, q_r] and the wheel spin
 angles, with either plant (the ideal plant has no MuJoCo data of its own) — and reads every visible geom's
 pose in the world frame, which is the ``odom`` frame of /odom (the plant's P_o starts at q0 in it). Collision
 -only geoms (MuJoCo group 3, e.g. the wheels' contact spheres) and the floor are left out. The end-effector
@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wmm_control.model.description import RobotDescription
+from wmm_control.model.loaded import LoadedRobot, load_robot
 
 __all__ = ["GeomPose", "RobotGeometry", "HIDDEN_GROUPS"]
 
@@ -37,14 +38,20 @@ class GeomPose:
 class RobotGeometry:
     """The visible geoms of a robot file at a given plant state (module docstring)."""
 
-    def __init__(self, desc: RobotDescription) -> None:
+    def __init__(self, robot: LoadedRobot | RobotDescription) -> None:
+        """``robot``: the loaded robot (a RobotDescription: its file is loaded now). ``model`` is this geometry's
+        own copy of the loaded model (a renderer may change its visual settings)."""
+        import copy
+
         import mujoco
 
         from wmm_sim.mujoco_model import MujocoIndex
 
+        loaded = load_robot(robot)
+        desc = loaded.description
         self._mj = mujoco
         self.nq = desc.nq
-        self.model = mujoco.MjModel.from_xml_path(str(desc.path))
+        self.model = copy.deepcopy(loaded.mj_model)
         self.data = mujoco.MjData(self.model)
         self.index = MujocoIndex.build(self.model, desc)
         self._z = float(self.model.body_pos[self.index.chassis_body][2])  # P_o's height in the robot file

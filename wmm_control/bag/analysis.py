@@ -45,6 +45,7 @@ class Run:
     counts: dict = field(default_factory=dict)
     problem: str | None = None  # why the run is not a complete one (analysed all the same), else None
     ratios: dict | None = None  # with --compare: this run / the other (compare_ratios.json), else None
+    robot: object = None  # the sim's robot file, loaded once (a LoadedRobot) for the figures and the render
 
     @property
     def label(self) -> str:
@@ -52,18 +53,19 @@ class Run:
         return f"{self.metrics.get('controller', '?')} ({self.name})"
 
 
-def tau_limit(scn: Scenario) -> float:
-    """min over actuators of min(limits.torque, ctrlrange) — the `tau_max` `wmm run` passes to the metrics."""
-    from wmm_control.model.description import load_description
+def tau_limit(scn: Scenario, robot=None) -> float:
+    """min over actuators of min(limits.torque, ctrlrange) — the `tau_max` `wmm run` passes to the metrics
+    (``robot``: the sim's robot file loaded already, else it is loaded now)."""
+    from wmm_control.model.loaded import load_robot
 
-    desc = load_description(scn.sim["model.description"])
+    desc = load_robot(scn.sim["model.description"], share=robot).description
     return float(np.min(np.minimum(float(scn.sim["limits.torque"]), np.asarray(desc.ctrl_limit, dtype=float))))
 
 
 def bag_metrics(run, scn: Scenario) -> dict:
     """metrics.json of a :class:`~wmm_control.bag.reader.BagRun` (the schema and arithmetic of `wmm run`)."""
     ctl, sim = scn.controller, scn.sim
-    m = compute_metrics(run.ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=tau_limit(scn), scenario=run.name,
+    m = compute_metrics(run.ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=tau_limit(scn, run.robot), scenario=run.name,
                         controller=ctl["controller"], plant=sim["plant"], outputs=run.outputs,
                         actuators=run.actuators, wall_s=run.wall_s or 0.0, extra=run.extra_metrics or None,
                         dt=run.dt_s, duration=run.duration_s)
@@ -124,7 +126,7 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
             notes.append(f"the recorder reported lost messages: {br.lost}")
         problem = None if br.complete else _incomplete(br)
         return Run(path, "bag", br.name, scn, br.ts, br.outputs, br.actuators, bag_metrics(br, scn), notes,
-                   br.counts, problem)
+                   br.counts, problem, robot=br.robot)
     if _holds_bag_files(path):
         raise BagError(f"{path} has no metadata.yaml (the recorder was cut off?): repair it with "
                        f"`wmm bag repair {path}`")
@@ -140,17 +142,20 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
     mfile = npz.with_name("metrics.json")
     metrics = json.loads(mfile.read_text()) if mfile.is_file() else {}
     scn = _scenario(config, metrics.get("scenario"), list(overrides))
-    from wmm_control.model.description import load_description
+    from wmm_control.model.loaded import load_robot
 
-    desc = load_description(scn.controller["model.description"])
+    ctl_robot = load_robot(scn.controller["model.description"])
+    desc = ctl_robot.description
+    robot = ctl_robot if ctl_robot.names(scn.sim["model.description"]) else None  # the sim's, when the same file
     outputs = metrics.get("outputs") or [f"y{j + 1}" for j in range(ts["e"].shape[1])]
     actuators = metrics.get("actuators") or list(desc.actuators)
     if not metrics:
         ctl = scn.controller
-        metrics = compute_metrics(ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=tau_limit(scn), scenario=scn.name,
+        metrics = compute_metrics(ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=tau_limit(scn, robot), scenario=scn.name,
                                   controller=ctl["controller"], plant=scn.sim["plant"], outputs=outputs,
                                   actuators=actuators, wall_s=0.0)
-    return Run(npz.parent, "timeseries", metrics.get("scenario", scn.name), scn, ts, outputs, actuators, metrics)
+    return Run(npz.parent, "timeseries", metrics.get("scenario", scn.name), scn, ts, outputs, actuators, metrics,
+               robot=robot)
 
 
 def analyze(path: str | Path, out: str | Path, *, compare: str | Path | None = None, config: str | None = None,
@@ -182,14 +187,14 @@ def analyze(path: str | Path, out: str | Path, *, compare: str | Path | None = N
     if figures and len(run.ts["t"]) < 2:
         run.notes.append("figures: the run has fewer than two samples: none drawn")
     elif figures:
-        from wmm_control.model.description import load_description
+        from wmm_control.model.loaded import load_robot
 
         scn = run.scenario
-        desc = load_description(scn.sim["model.description"])
+        desc = load_robot(scn.sim["model.description"], share=run.robot).description
         ctl = scn.controller
         title = f"{run.name}, {run.metrics.get('controller')}, {run.metrics.get('plant')} plant"
         paths = make_figures(run.ts, out / "figures", outputs=run.outputs, actuators=run.actuators, a=ctl["ppf.a"],
-                             b=ctl["ppf.b"], desc=desc, tau_max=tau_limit(scn), title=title)
+                             b=ctl["ppf.b"], desc=desc, tau_max=tau_limit(scn, run.robot), title=title)
         if other is not None and len(other.ts["t"]) < 2:
             run.notes.append("figures: the --compare run has fewer than two samples: no Fig. 10")
         elif other is not None:

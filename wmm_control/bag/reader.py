@@ -87,6 +87,7 @@ class BagRun:
     dt_s: float = 0.0  # the row period [s]
     duration_s: float = 0.0  # the span of the rows [s]: row slots × dt_s
     loop: dict = field(default_factory=dict)  # what the loop did (the metrics keys of the module docstring)
+    robot: object = None  # the sim's robot file, loaded once for the analysis (a LoadedRobot), None if it cannot be
 
     @property
     def name(self) -> str:
@@ -190,7 +191,8 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
     if scn is None:
         raise BagError(f"{path}: the bag carries no parameters (not recorded by wmm_recorder?): "
                        "give the scenario with --config FILE")
-    run = BagRun(path=path, scenario=scn, custom=custom, counts=counts, ts={}, outputs=[], actuators=[])
+    run = BagRun(path=path, scenario=scn, custom=custom, counts=counts, ts={}, outputs=[], actuators=[],
+                 robot=_load_robot(scn.sim))
     try:
         run.wall_s = float(custom["wmm.wall_s"]) if custom.get("wmm.wall_s") else None
         run.lost = json.loads(custom["wmm.lost"]) if custom.get("wmm.lost") else {}
@@ -199,7 +201,7 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
     try:
         with Reader(path) as reader:
             reader.wmm_namespace = ns  # (read by _messages)
-            streams = _read_streams(reader, scn)
+            streams = _read_streams(reader, scn, run.robot)
             run.extra_metrics = _read_extra_metrics(reader)
     except BagError:
         raise
@@ -209,7 +211,18 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
     return run
 
 
-def _read_streams(reader: Reader, scn: Scenario) -> Streams:
+def _load_robot(sim: dict):
+    """The sim's robot file, loaded (once, for the whole analysis), or None when it cannot be: the analysis goes
+    on without what it gives (the actuator limits, the joint roles)."""
+    from wmm_control.model.loaded import load_robot
+
+    try:
+        return load_robot(sim["model.description"])
+    except WmmError:
+        return None
+
+
+def _read_streams(reader: Reader, scn: Scenario, robot) -> Streams:
     st = Streams()
     _read_internals(reader, st)
     _read_states(reader, st)
@@ -217,7 +230,7 @@ def _read_streams(reader: Reader, scn: Scenario) -> Streams:
         t_ns = valid_clock_ns(raw)
         if t_ns is not None and (st.clock_last_ns is None or t_ns > st.clock_last_ns):
             st.clock_last_ns = t_ns
-    _read_commands(reader, st, scn)
+    _read_commands(reader, st, scn, robot)
     return st
 
 
@@ -254,7 +267,7 @@ def _read_states(reader: Reader, st: Streams) -> None:
         st.odom[t_ns] = (pose.copy(), twist.copy())
 
 
-def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
+def _read_commands(reader: Reader, st: Streams, scn: Scenario, robot) -> None:
     """The commands the sim could have applied, as (stamp, τ in the internals' actuator order): the stamped
     ones (protocol v2), else the Float64MultiArray ones of an older bag (in the sim's actuator order)."""
     actuators = suffixes(st.tick_names, "tau/")
@@ -273,7 +286,7 @@ def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
     topic = JOINT_COMMANDS
     if not stamps and not refused:
         topic = COMMANDS
-        order = _array_order(scn, actuators)
+        order = _array_order(scn, actuators, robot)
         ts = jazzy_typestore()
         for conn, t_ns, raw in _messages(reader, COMMANDS):
             data = np.asarray(ts.deserialize_cdr(raw, conn.msgtype).data, dtype=float)
@@ -288,17 +301,14 @@ def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
     st.cmd_topic, st.cmd_refused = topic, refused
 
 
-def _array_order(scn: Scenario, actuators: list[str]) -> np.ndarray | None:
-    """Index into a Float64MultiArray command (the sim's ``actuators``, empty = robot file order) per actuator
-    of the internals; None when they are not the same names."""
+def _array_order(scn: Scenario, actuators: list[str], robot) -> np.ndarray | None:
+    """Index into a Float64MultiArray command (the sim's ``actuators``, empty = the order of ``robot``'s file) per
+    actuator of the internals; None when they are not the same names (or there is no robot to ask)."""
     sim_order = list(scn.sim.get("actuators") or ())
     if not sim_order:
-        from wmm_control.model.description import load_description
-
-        try:
-            sim_order = list(load_description(scn.sim["model.description"]).actuators)
-        except WmmError:
+        if robot is None:
             return None
+        sim_order = list(robot.description.actuators)
     if sorted(sim_order) != sorted(actuators):
         return None
     return np.array([sim_order.index(a) for a in actuators])

@@ -16,7 +16,6 @@ from wmm_control.bag.alignment import align, row_period_ns
 from wmm_control.topics import publish_every
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.topics import INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM
-from wmm_control.errors import WmmError
 
 __all__ = ["Streams", "build_timeseries", "suffixes", "TRACKING_SIGNALS", "LOOP_KEYS"]
 
@@ -136,7 +135,7 @@ def build_timeseries(run, st: Streams) -> None:
     ts["W_norm"], ts["V_norm"] = vals[:, col["W_norm"]], vals[:, col["V_norm"]]
     a_idx = sorted((int(n.split("/")[1]), i) for n, i in col.items() if n.startswith("alpha/"))
     ts["alpha"] = vals[:, [i for _, i in a_idx]]
-    desc = _description(sim)
+    desc = run.robot.description if run.robot is not None else None  # loaded once by the reader
     tau_tick = vals[:, [col[f"tau/{a}"] for a in actuators]]
     tau_force = np.zeros_like(tau_tick)
     tau_force[command >= 0] = cmd_tau[command[command >= 0]]
@@ -168,15 +167,6 @@ def _loop_notes(run, st: Streams, al, state_ns: np.ndarray, tick_ns: np.ndarray)
     if st.cmd_refused:
         run.notes.append(f"{st.cmd_topic}: {st.cmd_refused} commands the sim refuses (names, length or non-finite "
                          "effort): ignored")
-
-
-def _description(sim: dict):
-    from wmm_control.model.description import load_description
-
-    try:
-        return load_description(sim["model.description"])
-    except WmmError:
-        return None
 
 
 def _applied_torque(run, row_ns, dt_ns, tau_ctl, st: Streams, desc, sim) -> np.ndarray:

@@ -19,8 +19,8 @@ Conventions in the robot file (documented in the README):
 - the virtual point of (10) takes its link lengths ℓ_dj from the arm bodies' offsets and the arm base
   (x_b, y_b) from the first arm body's position.
 
-Everything here is read once; geometry is evaluated by MuJoCo at the model's reference pose with the
-chassis at the world origin.
+Everything here is read once, from the MuJoCo model :mod:`wmm_control.model.loaded` compiled from the file;
+geometry is evaluated by MuJoCo at the model's reference pose with the chassis at the world origin.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ import numpy as np
 from wmm_control.errors import ModelError, one_line
 from wmm_control.model.platform import PlatformType, platform_type
 
-__all__ = ["Wheel", "RobotDescription", "load_description", "import_mujoco", "MODELS_DIR", "resolve_model_path", "sliding_residual"]
+__all__ = ["Wheel", "RobotDescription", "load_description", "read_description", "import_mujoco", "MODELS_DIR",
+           "resolve_model_path", "sliding_residual"]
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "wmm_sim" / "models"
 
@@ -145,14 +146,17 @@ def import_mujoco():
 
 
 def load_description(description: str | Path) -> RobotDescription:
-    """Read a robot file into a RobotDescription, or raise ModelError saying what is missing."""
-    mujoco = import_mujoco()
+    """Read a robot file into a RobotDescription, or raise ModelError saying what is missing (the file parsed
+    now: where the robot is loaded already, take its ``description``, :mod:`wmm_control.model.loaded`)."""
+    from wmm_control.model.loaded import load_robot
 
-    path = resolve_model_path(description)
-    try:
-        model = mujoco.MjModel.from_xml_path(str(path))
-    except Exception as err:  # mujoco raises ValueError with the parser's message
-        raise ModelError(f"robot file {path}: {err}") from err
+    return load_robot(description).description
+
+
+def read_description(model, path: Path) -> RobotDescription:
+    """The RobotDescription of the MuJoCo model compiled from the robot file ``path`` (as written), or
+    ModelError saying what is missing."""
+    mujoco = import_mujoco()
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
 

@@ -22,9 +22,9 @@ armature and damping: the designer's guess D̂ of (26) is this computation with 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -33,7 +33,7 @@ from wmm_control.errors import ModelError
 from wmm_control.model.description import RobotDescription
 from wmm_control.model.platform import _complex_step
 
-__all__ = ["ReducedDynamics", "DynamicsTerms"]
+__all__ = ["ReducedDynamics", "DynamicsTerms", "build_pinocchio", "scaled_pinocchio"]
 
 
 @dataclass
@@ -86,25 +86,44 @@ def _fill_q_full(q, s, z, iq_steer, iq_arm, qf):
         qf[iq_arm[k]] = q[3 + s + k]
 
 
+def build_pinocchio(path: Path):
+    """Pinocchio's model of the MJCF robot file ``path`` (ModelError when it cannot read it)."""
+    import pinocchio as pin
+
+    try:
+        return pin.buildModelFromMJCF(str(path))
+    except Exception as err:
+        raise ModelError(f"Pinocchio cannot read {path}: {err}") from err
+
+
+def scaled_pinocchio(model, scale: float):
+    """A copy of ``model`` with every mass, inertia, armature and damping × ``scale`` (the designer's guess D̂ of
+    (26) with ``model.nominal_scale``)."""
+    import pinocchio as pin
+
+    model = model.copy()
+    for i in range(1, model.njoints):
+        I = model.inertias[i]
+        model.inertias[i] = pin.Inertia(I.mass * scale, I.lever.copy(), I.inertia * scale)
+    model.damping = model.damping * scale
+    model.armature = model.armature * scale  # rotor inertia reflected through the gears
+    return model
+
+
 class ReducedDynamics:
     """M_a, C_a v, D_a, B_a (5) for one robot description."""
 
-    def __init__(self, desc: RobotDescription, scale: float = 1.0):
+    def __init__(self, desc: RobotDescription, scale: float = 1.0, *, model=None):
+        """``model``: Pinocchio's model of ``desc``'s file already scaled by ``scale`` (constant, shared:
+        :meth:`wmm_control.model.loaded.LoadedRobot.pinocchio`); None builds it from the file here."""
         import pinocchio as pin
 
         if not scale > 0:
             raise ModelError(f"dynamics scale must be > 0, got {scale}")
         self.desc = desc
         self.scale = float(scale)
-        try:
-            model = pin.buildModelFromMJCF(str(desc.path))
-        except Exception as err:
-            raise ModelError(f"Pinocchio cannot read {desc.path}: {err}") from err
-        for i in range(1, model.njoints):
-            I = model.inertias[i]
-            model.inertias[i] = pin.Inertia(I.mass * scale, I.lever.copy(), I.inertia * scale)
-        model.damping = model.damping * scale
-        model.armature = model.armature * scale  # rotor inertia reflected through the gears
+        if model is None:
+            model = scaled_pinocchio(build_pinocchio(desc.path), self.scale)
         self._pin = pin
         self.model = model
         self.data = model.createData()

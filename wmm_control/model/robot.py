@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from wmm_control.model.description import RobotDescription, load_description
+from wmm_control.model.description import RobotDescription
 from wmm_control.model.dynamics import ReducedDynamics
 from wmm_control.model.kinematics import OutputMap
+from wmm_control.model.loaded import LoadedRobot, load_robot
 
 __all__ = ["RobotModel", "build_robot"]
 
@@ -32,7 +34,10 @@ class RobotModel:
         return self.outputs.J(q) @ np.linalg.solve(T.M_a, T.B_a)
 
 
-def build_robot(description: str, theta_d, scale: float = 1.0) -> RobotModel:
-    """Load a robot file and build its model; ``scale`` is model.nominal_scale for the controller's D̂."""
-    desc = load_description(description)
-    return RobotModel(desc, OutputMap(desc, np.asarray(theta_d, dtype=float)), ReducedDynamics(desc, scale))
+def build_robot(robot: LoadedRobot | str | Path, theta_d, scale: float = 1.0) -> RobotModel:
+    """The model of a loaded robot (or of the robot file a path names, loaded now); ``scale`` is
+    model.nominal_scale for the controller's D̂ (its Pinocchio model made once per scale by the LoadedRobot)."""
+    loaded = load_robot(robot)
+    desc = loaded.description
+    return RobotModel(desc, OutputMap(desc, np.asarray(theta_d, dtype=float)),
+                      ReducedDynamics(desc, scale, model=loaded.pinocchio(scale)))

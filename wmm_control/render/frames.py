@@ -73,11 +73,11 @@ def ppf_margin(run: Run, rows: slice | np.ndarray) -> float:
 def reference_path(run: Run, t_end: float) -> np.ndarray:
     """(K, 2) the scenario's reference for P_R [m]: the whole circle (one turn from t = 0), whatever part of it
     the run covers; a reference that does not turn (ω = 0) over [0, max(duration, t_end)]."""
-    from wmm_control.model.description import load_description
+    from wmm_control.model.loaded import load_robot
     from wmm_control.reference import make_trajectory
 
     scn = run.scenario
-    desc = load_description(scn.sim["model.description"])
+    desc = load_robot(scn.sim["model.description"], share=run.robot).description
     traj = make_trajectory(scn.reference, desc.p - 2 - desc.n, desc.n)
     omega = abs(float(scn.reference.get("omega", 0.0)))
     span = 2 * math.pi / omega if omega > 0 else max(float(scn.sim["duration"]), t_end)  # a circle: one turn

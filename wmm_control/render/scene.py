@@ -1,6 +1,6 @@
 """The robot, the reference path and the end effector's trail, rendered offscreen by MuJoCo.
 
-The robot file is loaded once (:class:`wmm_sim.viz.RobotGeometry`: the MuJoCo model of the file as written, put
+The robot is the one loaded (:class:`wmm_sim.viz.RobotGeometry`: a copy of the MuJoCo model of the file as written, put
 at a plant state q = [x, y, φ, γ, q_r] by forward kinematics, wheel spin angles 0); each frame sets q, builds
 MuJoCo's scene of it, adds the paths as line segments (user geoms of the scene, depth-tested: the robot hides
 what is behind it; lines, since Mesa's llvmpipe renders a few hundred capsules 5-10 times slower than the robot)
@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wmm_control.model.description import RobotDescription
+from wmm_control.model.loaded import LoadedRobot
 from wmm_control.render.errors import RenderError
 
 __all__ = ["Polyline", "View", "SceneRenderer", "frame_view", "gl_backend", "import_mujoco", "DEFAULT_BACKEND", "INSTALL_HINTS"]
@@ -163,17 +164,19 @@ def _gl_context(backend: str, width: int, height: int):
 
 
 class SceneRenderer:
-    """Offscreen pictures (``height`` × ``width`` RGB) of the robot of ``desc`` at given states, with paths.
+    """Offscreen pictures (``height`` × ``width`` RGB) of ``robot`` (a LoadedRobot; a RobotDescription: its file
+    loaded now) at given states, with paths.
 
     Use as a context manager (or call :meth:`close`): it holds an OpenGL context."""
 
-    def __init__(self, desc: RobotDescription, *, width: int, height: int, max_geom: int = 20000) -> None:
+    def __init__(self, robot: LoadedRobot | RobotDescription, *, width: int, height: int,
+                 max_geom: int = 20000) -> None:
         mujoco = import_mujoco()
         backend = gl_backend()
         from wmm_sim.viz import RobotGeometry
 
         self._mj = mujoco
-        self.geometry = RobotGeometry(desc)
+        self.geometry = RobotGeometry(robot)
         m = self.model = self.geometry.model
         m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width)
         m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)

@@ -125,16 +125,17 @@ def _clean(q: np.ndarray) -> np.ndarray:
     return q
 
 
-def render_clip(clip: Clip, path: str | Path, *, desc, width: int, height: int,
+def render_clip(clip: Clip, path: str | Path, *, robot, width: int, height: int,
                 progress: Callable[[int], None] | None = None) -> dict:
-    """Render ``clip`` of the robot ``desc`` (its RobotDescription) into ``path`` (.mp4 or .gif);
+    """Render ``clip`` of ``robot`` (its LoadedRobot; a RobotDescription: its file loaded now) into ``path``
+    (.mp4 or .gif);
     ``progress(n)`` is called with the frames done since the last call. Returns what was done: frames, width,
     height, fps, render_s (wall time of rendering and encoding) and the view."""
     import time
 
     wall0 = time.perf_counter()
     q = _clean(clip.run.ts["q"][clip.rows])
-    with SceneRenderer(desc, width=width, height=height) as scene:
+    with SceneRenderer(robot, width=width, height=height) as scene:
         ee, lo, hi = [], [], []
         for qk in q:  # pass 1, kinematics only: the trail, and what the camera must frame
             ee.append(scene.pose(qk))

@@ -92,7 +92,7 @@ def main(args: argparse.Namespace) -> int:
     import_mujoco()  # MUJOCO_GL set (egl unless the user chose) before anything imports mujoco, which reads it then
     from wmm_control.bag.analysis import load_run
     from wmm_control.bag.errors import BagError
-    from wmm_control.model.description import load_description
+    from wmm_control.model.loaded import load_robot
     from wmm_control.render import make_clip, render_clip
 
     _check_options(args)
@@ -102,11 +102,11 @@ def main(args: argparse.Namespace) -> int:
         raise BagError(f"{src}: no such bag or run folder")
     run = load_run(src, config=args.config)
     clip = make_clip(run, fps=args.fps, speed=args.speed, start=args.start, end=args.end)
-    desc = load_description(run.scenario.sim["model.description"])
+    robot = load_robot(run.scenario.sim["model.description"], share=run.robot)  # loaded by load_run already
     bar = _progress(len(clip), args.progress)
     try:
         with staged(out.parent) as tmp:
-            done = render_clip(clip, tmp / out.name, desc=desc, width=args.width, height=args.height,
+            done = render_clip(clip, tmp / out.name, robot=robot, width=args.width, height=args.height,
                                progress=bar.update if bar is not None else None)
     finally:
         if bar is not None:

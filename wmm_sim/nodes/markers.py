@@ -98,8 +98,8 @@ class SimMarkers:
     ----------
     node:
         The sim node.
-    desc:
-        Its robot description (the robot file the plant simulates).
+    robot:
+        Its loaded robot (:class:`wmm_control.model.loaded.LoadedRobot`: the robot file the plant simulates).
     rate_hz:
         Markers per second (> 0).
     dt:
@@ -108,13 +108,13 @@ class SimMarkers:
         Realtime only: () -> (t_ns, q, wheel_angles) of the plant now.
     """
 
-    def __init__(self, node, desc, *, rate_hz: float, dt: float, state=None) -> None:
+    def __init__(self, node, robot, *, rate_hz: float, dt: float, state=None) -> None:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from trajectory_msgs.msg import JointTrajectory
 
         from wmm_control.nodes import qos
 
-        self.builder = MarkerBuilder(RobotGeometry(desc))
+        self.builder = MarkerBuilder(RobotGeometry(robot))
         self.every = max(1, int(round(1.0 / (dt * rate_hz))))
         self.pub = node.create_publisher(MarkerArray, MARKERS_TOPIC, QoSProfile(
             depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))

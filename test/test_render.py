@@ -66,7 +66,6 @@ def _greenish(img: np.ndarray) -> np.ndarray:
 
 def test_a_run_renders_the_robot_moving_and_the_reference_circle_where_the_camera_sees_it(run_1s, tmp_path):
     from wmm_control.bag.analysis import load_run
-    from wmm_control.model.description import load_description
     from wmm_control.render import make_clip, render_clip
     from wmm_control.render.video import REFERENCE_RGBA
 
@@ -77,7 +76,7 @@ def test_a_run_renders_the_robot_moving_and_the_reference_circle_where_the_camer
     assert clip.margin_min[-1] == run.metrics["ppf_min_margin"]
     assert np.all(np.diff(clip.margin_min) <= 0) and np.all(clip.margin >= clip.margin_min)
     out = tmp_path / "run.mp4"
-    done = render_clip(clip, out, desc=load_description(run.scenario.sim["model.description"]), width=W, height=H)
+    done = render_clip(clip, out, robot=run.robot, width=W, height=H)
     size, frames = _frames(out)
     assert size == (W, H) and len(frames) == done["frames"] == len(clip) >= 10
     assert all(f.shape == (H, W, 3) for f in frames)
@@ -86,7 +85,7 @@ def test_a_run_renders_the_robot_moving_and_the_reference_circle_where_the_camer
     # and none at its centre (the floor)
     from wmm_sim.viz import RobotGeometry
 
-    robot = RobotGeometry(load_description(run.scenario.sim["model.description"]))
+    robot = RobotGeometry(run.robot)
     robot.set_state(run.ts["q"][0])
     z = float(robot.end_effector()[2])  # the height the reference is drawn at [m]
     ref = np.column_stack([clip.reference[::12], np.full(len(clip.reference[::12]), z)])

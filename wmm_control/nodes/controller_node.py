@@ -49,6 +49,7 @@ from trajectory_msgs.msg import JointTrajectory
 from wmm_control.control import make_controller
 from wmm_control.control.neural_ppf import LAW_SIGNALS
 from wmm_control.errors import ConfigError, WmmError
+from wmm_control.model.loaded import load_robot
 from wmm_control.model.robot import build_robot
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
@@ -81,12 +82,13 @@ def _seq(info) -> int | None:
 class ControllerNode(Node):
     """The controller node (parameters: ``SCHEMAS['wmm_controller']``)."""
 
-    def __init__(self, *, context=None, parameter_overrides=None):
+    def __init__(self, *, context=None, parameter_overrides=None, robot=None):
         super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides)
         default_use_sim_time(self)
         self.params = LiveParams(self, SCHEMAS[NODE_NAME], validate=self._validate, on_accepted=self._accept)
         P = self.params.values
-        self.nominal = build_robot(P["model.description"], P["model.theta_d"], P["model.nominal_scale"])
+        self.robot = load_robot(P["model.description"], share=robot)  # loaded once (stack_node: shared)
+        self.nominal = build_robot(self.robot, P["model.theta_d"], P["model.nominal_scale"])
         desc = self.nominal.desc
         self.outputs = self.nominal.outputs.output_names
         if P["outputs"] and list(P["outputs"]) != self.outputs:

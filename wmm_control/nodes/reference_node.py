@@ -33,8 +33,8 @@ from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
 from wmm_control.errors import ConfigError
-from wmm_control.model.description import load_description
 from wmm_control.model.kinematics import OutputMap
+from wmm_control.model.loaded import load_robot
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, diagnostic_array
 from wmm_control.nodes.graph import clock_error
@@ -59,12 +59,13 @@ BACK = 0.25  # and starts BACK preview_s before now: a realtime controller whose
 class ReferenceNode(Node):
     """The reference node (parameters: ``SCHEMAS['wmm_reference']``)."""
 
-    def __init__(self, *, context=None, parameter_overrides=None):
+    def __init__(self, *, context=None, parameter_overrides=None, robot=None):
         super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides)
         default_use_sim_time(self)
         self.params = LiveParams(self, SCHEMAS[NODE_NAME], validate=self._validate, on_accepted=self._accept)
         P = self.params.values
-        desc = load_description(P["model.description"])
+        self.robot = load_robot(P["model.description"], share=robot)  # loaded once (stack_node: shared)
+        desc = self.robot.description
         self.outputs = OutputMap(desc, np.zeros(desc.n)).output_names
         self._n_arm = desc.n
         self._n_extra = desc.p - 2 - desc.n

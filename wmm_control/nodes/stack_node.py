@@ -34,7 +34,8 @@ NODE_NAMES = ("wmm_sim", "wmm_reference", "wmm_controller")
 
 def build_stack(context=None, *, sim_class=None):
     """(sim, reference, controller) nodes in ``context`` (parameters from the context's arguments);
-    ``sim_class``: a SimNode subclass (the bench's recording sim)."""
+    ``sim_class``: a SimNode subclass (the bench's recording sim). The robot file is loaded once: each node is
+    handed the one the node before it loaded, and uses it when its ``model.description`` names the same file."""
     from wmm_control.nodes.controller_node import ControllerNode
     from wmm_control.nodes.reference_node import ReferenceNode
     from wmm_sim.nodes.sim_node import SimNode
@@ -42,10 +43,11 @@ def build_stack(context=None, *, sim_class=None):
     SimNode = sim_class or SimNode  # noqa: N806
 
     nodes = []
+    robot = None
     try:
-        nodes.append(ReferenceNode(context=context))
-        nodes.append(ControllerNode(context=context))
-        nodes.append(SimNode(context=context))
+        for node_class in (ReferenceNode, ControllerNode, SimNode):
+            nodes.append(node_class(context=context, robot=robot))
+            robot = nodes[-1].robot
     except BaseException:
         for node in nodes:
             node.destroy_node()

@@ -55,6 +55,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from wmm_control.errors import ConfigError, PlantError
+from wmm_control.model.loaded import load_robot
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
 from wmm_sim.fair_lock import FairLock
@@ -92,14 +93,15 @@ def _seq(info) -> int | None:
 class SimNode(Node):
     """The sim node; ``finished`` completes after ``duration`` sim seconds (``exit_code`` 1 on a PlantError)."""
 
-    def __init__(self, *, context=None, parameter_overrides=None):
+    def __init__(self, *, context=None, parameter_overrides=None, robot=None):
         super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides)
         self._lock = FairLock()  # realtime: stepping thread vs executor callbacks (fair to the callbacks)
         self.params = LiveParams(self, SCHEMAS[NODE_NAME], validate=self._validate,
                                  on_accepted=self._locked(self._apply))
         P = self.params.values
         self.mode = P["mode"]
-        self.plant = make_plant(P)
+        self.robot = load_robot(P["model.description"], share=robot)  # loaded once (stack_node: shared)
+        self.plant = make_plant(P, robot=self.robot)
         plant = self.plant
         desc = plant.robot.desc
         self.dt_ns = int(round(plant.dt * 1e9))
@@ -140,7 +142,7 @@ class SimNode(Node):
         if P["viz_rate_hz"] > 0:
             from wmm_sim.nodes.markers import SimMarkers
 
-            self._markers = SimMarkers(self, desc, rate_hz=P["viz_rate_hz"], dt=plant.dt,
+            self._markers = SimMarkers(self, self.robot, rate_hz=P["viz_rate_hz"], dt=plant.dt,
                                        state=self._viz_state if self.mode == "realtime" else None)
         self._cmd_group = HotCallbackGroup()
         self._jcmd_sub = self.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_joint_command,

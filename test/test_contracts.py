@@ -102,7 +102,9 @@ def test_every_name_the_parameters_allow_has_an_implementation_under_test():
 
 def test_factories_and_the_experiment_promise_the_contracts():
     """make_plant, make_controller, make_trajectory return, and an Experiment holds, the Protocol types."""
-    assert typing.get_type_hints(make_plant)["return"] is Plant
+    from wmm_control.model.loaded import LoadedRobot  # (make_plant's `robot` is annotated under TYPE_CHECKING)
+
+    assert typing.get_type_hints(make_plant, localns={"LoadedRobot": LoadedRobot})["return"] is Plant
     assert typing.get_type_hints(make_controller)["return"] is Controller
     assert typing.get_type_hints(make_trajectory)["return"] is Trajectory
     hints = typing.get_type_hints(Experiment)

@@ -37,6 +37,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from wmm_control.errors import ConfigError
+from wmm_control.model.loaded import load_robot
 from wmm_control.nodes import qos
 from wmm_control.nodes.graph import clock_error
 from wmm_control.nodes.messages import actuator_order
@@ -70,7 +71,7 @@ def _seq(info) -> int | None:
 class SimNode(Node):
     """The sim node; ``finished`` completes after ``duration`` sim seconds (``exit_code`` 1 on a PlantError).
 
-    ``robot``: a loaded robot description to simulate instead of loading ``model.description`` (stack_node)."""
+    ``robot``: a robot file loaded already (stack_node), used when ``model.description`` names the same file."""
 
     def __init__(self, *, context=None, parameter_overrides=None, robot=None):
         super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides)
@@ -79,7 +80,8 @@ class SimNode(Node):
                                  on_accepted=self._locked(self._apply))
         P = self.params.values
         self.mode = P["mode"]
-        plant = make_plant(P)
+        self.robot = load_robot(P["model.description"], share=robot)  # loaded once (stack_node: shared)
+        plant = make_plant(P, robot=self.robot)
         desc = plant.robot.desc
         self.dt_ns = int(round(plant.dt * 1e9))
         if abs(self.dt_ns * 1e-9 - plant.dt) > 1e-12:
@@ -108,7 +110,7 @@ class SimNode(Node):
         if P["viz_rate_hz"] > 0:  # visualization_msgs/MarkerArray of the robot (wmm_sim.nodes.markers)
             from wmm_sim.nodes.markers import SimMarkers
 
-            markers = SimMarkers(self, desc, rate_hz=P["viz_rate_hz"], dt=plant.dt,
+            markers = SimMarkers(self, self.robot, rate_hz=P["viz_rate_hz"], dt=plant.dt,
                                  state=self._viz_state if self.mode == "realtime" else None)
             if self.mode == "lockstep":  # each state, while the controller computes its answer
                 self.stepper.observers.append(markers)

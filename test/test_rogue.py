@@ -22,13 +22,13 @@ from pathlib import Path
 
 import pytest
 from nav_msgs.msg import Odometry
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from stack_observer import Observer
 from wmm_control.nodes import qos
+from wmm_control.nodes.rclpy_compat import RCLError
 
 pytestmark = pytest.mark.timeout(300)
 

@@ -23,7 +23,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Int64
 from std_srvs.srv import Trigger
 
-from wmm_control.nodes import qos
+from wmm_control.nodes import qos, rclpy_compat
 from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock, clock_ns
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, drain
 
@@ -159,7 +159,7 @@ def test_sim_time_timer_ticks_once_per_period(context):
     try:
         ticks = []
         timer = SimTimeTimer(node, 1_000_000, lambda: ticks.append(node.get_clock().now().nanoseconds))
-        assert node._time_source._clock_sub is None  # noqa: SLF001 - rclpy's own /clock callback is gone
+        assert rclpy_compat.clock_subscription(node) is None  # rclpy's own /clock callback is gone
         ms = 1_000_000
         timer._on_clock(_clock_bytes(0), None)  # noqa: SLF001 - /clock 0, as the subscription delivers it ...
         assert ticks == []  # ... makes the tick due, but it waits for the state of t = 0
@@ -199,7 +199,7 @@ def test_state_clock_sets_the_node_clock_from_state_stamps_at_a_bounded_rate(con
                              parameter_overrides=[Parameter("use_sim_time", value=True)])
     try:
         clock = StateClock(node, period_s=3600.0)
-        assert node._time_source._clock_sub is None  # noqa: SLF001 - no /clock subscription at all
+        assert rclpy_compat.clock_subscription(node) is None  # no /clock subscription at all
         clock.on_state(5_000_000)
         assert node.get_clock().now().nanoseconds == 5_000_000
         clock.on_state(6_000_000)  # within the wall-clock period: not set again

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-__all__ = ["one_line", "WmmError", "ConfigError", "ModelError", "SingularityError", "PlantError", "ReferenceError_"]
+__all__ = ["one_line", "WmmError", "ConfigError", "ModelError", "SingularityError", "PlantError", "ReferenceError_",
+           "RclpyCompatError"]
 
 
 class WmmError(Exception):
@@ -27,6 +28,10 @@ class PlantError(WmmError, RuntimeError):
 
 class ReferenceError_(WmmError, LookupError):
     """A reference (preview window) does not cover the requested time."""
+
+
+class RclpyCompatError(WmmError, RuntimeError):
+    """The installed rclpy lacks a private name :mod:`wmm_control.nodes.rclpy_compat` relies on."""
 
 
 def one_line(err: BaseException) -> str:

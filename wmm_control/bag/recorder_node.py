@@ -61,6 +61,7 @@ from wmm_control.bag.topics import (CLOCK, DEFAULT_TOPICS, DIAGNOSTICS, INTERNAL
 from wmm_control.bag.writer import BagWriter, SimClockStamper
 from wmm_control.config_loader import preflight, read_text
 from wmm_control.errors import ConfigError
+from wmm_control.nodes import rclpy_compat
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
 from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, SeqTracks
@@ -139,6 +140,7 @@ class RecorderNode(Node):
             # rclpy's time source would subscribe to /clock at once and break the readiness handshake.
             self.get_logger().warn("use_sim_time ignored: the recorder reads /clock itself")
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
+        rclpy_compat.mark_use_sim_time_read_only(self)
         self.p = {s.name: self._value(s) for s in RECORDER_PARAMS}
         self.scenario = self.p["scenario"] or (Path(self.p["scenario_file"]).stem if self.p["scenario_file"] else "wmm")
         scenario_text = None

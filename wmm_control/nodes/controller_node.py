@@ -50,7 +50,7 @@ from wmm_control.control import make_controller
 from wmm_control.control.neural_ppf import LAW_SIGNALS
 from wmm_control.errors import ConfigError, WmmError
 from wmm_control.model.robot import build_robot
-from wmm_control.nodes import qos
+from wmm_control.nodes import qos, rclpy_compat
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
 from wmm_control.nodes.graph import clock_error
 from wmm_control.nodes.messages import (CommandEncoder, InternalsEncoder, JointCommandEncoder, StateDecoder,
@@ -158,14 +158,14 @@ class ControllerNode(Node):
         self.create_subscription(JointTrajectory, qos.REFERENCE, self._on_reference, qos.REFERENCE_QOS, raw=True)
         if realtime:  # as ros2_control's controller manager: a CPU-bound neighbour cannot stall the loop for long
             set_realtime_priority(REALTIME_PRIORITY, self.get_logger(), all_threads=True)
-        if realtime and self._time_source.ros_time_is_active:
+        if realtime and rclpy_compat.sim_time_active(self):
             # the rate_hz timer on sim time, ticked as the state of its tick time arrives (nodes.slow_clock)
             self._sim_timer = SimTimeTimer(self, self._period_ns, self._on_timer, callback_group=group,
                                            rejected=self.rejected)
             hot.append(self._sim_timer.subscription)
         elif self.mode == "realtime":  # use_sim_time:=false: a wall-clock timer
             self.create_timer(1.0 / P["rate_hz"], self._on_timer)
-        elif self._time_source.ros_time_is_active:  # lockstep ticks on the state stamps, which also set the
+        elif rclpy_compat.sim_time_active(self):  # lockstep ticks on the state stamps, which also set the
             # node clock (it only stamps /diagnostics): no /clock subscription, no wake-up per step for it
             self._state_clock = StateClock(self, period_s=CLOCK_POLL_PERIOD_S)
         self.hot_subscriptions = hot  # served by nodes.spin.HotLoop under `ros2 run`

@@ -4,7 +4,8 @@ validated before a change is accepted, handed to the node as one flat dict.
 - Every :class:`~wmm_control.params.ParamSpec` becomes a typed parameter with its description, its range
   (``floating_point_range`` / ``integer_range`` for scalars; for lists and choices the range is spelled out
   in ``additional_constraints`` and checked here), and ``read_only`` when it is not live, so that
-  ``ros2 param set`` of e.g. ``rate_hz`` is refused by rclpy itself ("read-only").
+  ``ros2 param set`` of e.g. ``rate_hz`` is refused by rclpy itself ("read-only"); rclpy's own ``use_sim_time``
+  is made read-only too (:func:`~wmm_control.nodes.rclpy_compat.mark_use_sim_time_read_only`).
 - Values come from ``--params-file`` / ``-p`` overrides; a wrong type in a file is a
   :class:`~wmm_control.errors.ConfigError` naming the parameter (a double must be written 50.0).
 - rclpy infers the type of an empty list as a byte array; empty-list defaults are therefore declared by
@@ -25,6 +26,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from wmm_control.errors import ConfigError
+from wmm_control.nodes import rclpy_compat
 from wmm_control.params import BOOL, FLOAT, FLOATS, INT, STR, STRS, ParamSpec, coerce
 
 __all__ = ["LiveParams", "descriptor", "to_overrides", "default_use_sim_time", "PARAM_TYPES"]
@@ -79,8 +81,7 @@ def to_overrides(values: dict[str, Any]) -> list[Parameter]:
 
 def default_use_sim_time(node: Node) -> None:
     """Make ``use_sim_time`` true unless the user gave it (``-p use_sim_time:=false`` still wins)."""
-    # rclpy keeps the command-line / constructor overrides in this (documented in Node.__init__) dict.
-    if "use_sim_time" not in node._parameter_overrides:  # noqa: SLF001
+    if "use_sim_time" not in rclpy_compat.parameter_overrides(node):
         node.set_parameters([Parameter("use_sim_time", value=True)])
 
 
@@ -110,11 +111,11 @@ class LiveParams:
         self.values: dict[str, Any] = self._declare()
         self._refuse_unknown_overrides()
         self._candidate: dict[str, Any] | None = None
-        self._started = False  # use_sim_time may still be set by the node itself (default_use_sim_time)
+        # after default_use_sim_time: from here on rclpy refuses every set of use_sim_time ("read-only")
+        rclpy_compat.mark_use_sim_time_read_only(node)
         node.add_pre_set_parameters_callback(self._pre_set)
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
-        self._started = True
 
     # -- declaration ------------------------------------------------------------------------------------
     def _declare(self) -> dict[str, Any]:
@@ -147,7 +148,7 @@ class LiveParams:
         at start-up (ConfigError naming it and the closest known names), never silently ignored."""
         import difflib
 
-        given = getattr(self._node, "_parameter_overrides", {})  # noqa: SLF001 (rclpy: file + -p + constructor)
+        given = rclpy_compat.parameter_overrides(self._node)  # params files, -p, the constructor
         unknown = sorted(n for n in given if n not in self._specs and n not in _RCLPY_PARAMS
                          and not n.startswith("qos_overrides."))
         if unknown:
@@ -189,10 +190,6 @@ class LiveParams:
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         try:
-            for prm in params:
-                if prm.name == "use_sim_time" and self._started and \
-                        prm.value != self._node.get_parameter("use_sim_time").value:
-                    raise ConfigError("use_sim_time: fixed at start-up (the node's clock and timers are built on it)")
             cand, changed = self.candidate(params)
             if changed:
                 self._validate(cand, changed)

@@ -24,10 +24,9 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from wmm_control.nodes import qos
+from wmm_control.nodes import qos, rclpy_compat
 from wmm_control.nodes.diagnostics import Counters
 from wmm_control.protocol import Partner, Reason, read_clock_ns
 
@@ -81,21 +80,10 @@ class ClockReader:
 
 
 def _take_over_clock(node: Node):
-    """Destroy the TimeSource's own /clock subscription of ``node``; returns the TimeSource."""
-    source = node._time_source  # noqa: SLF001 - the TimeSource the node clock is attached to
-    sub = source._clock_sub  # noqa: SLF001
-    if sub is not None:  # stop rclpy's per-message callback
-        node.destroy_subscription(sub)
-        source._clock_sub = None  # noqa: SLF001
-    return source
-
-
-def _set_node_time(source, t_ns: int) -> None:
-    """Set every clock attached to ``source`` to sim time ``t_ns``, as TimeSource.clock_callback does."""
-    now = Time(nanoseconds=t_ns, clock_type=ClockType.ROS_TIME)
-    source._last_time_set = now  # noqa: SLF001
-    for clock in source._associated_clocks:  # noqa: SLF001
-        clock.set_ros_time_override(now)
+    """Stop rclpy's per-message /clock callback of ``node``; returns ``set_time(t_ns)``, which sets the node clock
+    (every clock attached to its TimeSource) to sim time ``t_ns`` as that callback does."""
+    rclpy_compat.drop_clock_subscription(node)
+    return rclpy_compat.sim_time_setter(node)
 
 
 class SlowClock:
@@ -107,11 +95,12 @@ class SlowClock:
 
     def __init__(self, node: Node, *, period_s: float, rejected: Counters | None = None) -> None:
         self._node = node
-        self._source = _take_over_clock(node)
+        self._set_time = _take_over_clock(node)
         self.reader = ClockReader(rejected)
         self._newest: list[tuple[bytes, dict | None]] = []  # set by the callback if an executor serves it anyway
         self._sub = node.create_subscription(ClockMsg, qos.CLOCK, self._on_clock, qos.CLOCK_READER_QOS,
                                              callback_group=_NeverReady(), raw=True)
+        self._take = rclpy_compat.message_taker(self._sub)
         self._last_ns: int | None = None
         self.last_change_s = time.monotonic()  # [s, wall] when sim time last moved
         self.timer = node.create_timer(period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -125,7 +114,7 @@ class SlowClock:
         taken_all, self._newest = self._newest, []
         with self._sub.handle:
             while True:
-                taken = self._sub.handle.take_message(self._sub.msg_type, True)
+                taken = self._take(self._sub.msg_type, True)
                 if taken is None:
                     break
                 taken_all.append(taken)
@@ -134,13 +123,13 @@ class SlowClock:
             t = self.reader.read(msg, info)
             if t is not None:
                 newest = t
-        if newest is None or not self._source.ros_time_is_active:
+        if newest is None or not rclpy_compat.sim_time_active(self._node):
             return
         if newest == self._last_ns:
             return
         self._last_ns = newest
         self.last_change_s = time.monotonic()
-        _set_node_time(self._source, newest)
+        self._set_time(newest)
 
     @property
     def now_ns(self) -> int | None:
@@ -167,7 +156,7 @@ class SimTimeTimer:
                  rejected: Counters | None = None) -> None:
         if period_ns <= 0:
             raise ValueError(f"SimTimeTimer: period must be positive, got {period_ns} ns")
-        self._source = _take_over_clock(node)
+        self._set_time = _take_over_clock(node)
         self.period_ns = int(period_ns)
         self._callback = callback
         self._next_ns = 0
@@ -200,7 +189,7 @@ class SimTimeTimer:
         self._last_ns = t_ns
         if t_ns != self._clock_ns:
             self._clock_ns = t_ns
-            _set_node_time(self._source, t_ns)
+            self._set_time(t_ns)
         return True
 
     def _fire(self, t_ns: int) -> None:
@@ -232,7 +221,7 @@ class StateClock:
     /diagnostics (a /clock subscription would add a DDS reader to the sim's /clock and a wake-up per step)."""
 
     def __init__(self, node: Node, *, period_s: float) -> None:
-        self._source = _take_over_clock(node)
+        self._set_time = _take_over_clock(node)
         self._period_ns = int(period_s * 1e9)
         self._next_wall_ns = 0
 
@@ -241,11 +230,11 @@ class StateClock:
         now = time.monotonic_ns()
         if now >= self._next_wall_ns:
             self._next_wall_ns = now + self._period_ns
-            _set_node_time(self._source, t_ns)
+            self._set_time(t_ns)
 
 
 def follow_clock_slowly(node: Node, *, period_s: float = 0.01, rejected: Counters | None = None) -> SlowClock | None:
     """Replace the node's per-message /clock callback by a poll every ``period_s``; None without sim time."""
-    if not node._time_source.ros_time_is_active:  # noqa: SLF001
+    if not rclpy_compat.sim_time_active(node):
         return None
     return SlowClock(node, period_s=period_s, rejected=rejected)

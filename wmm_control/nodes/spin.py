@@ -32,14 +32,13 @@ from rclpy.context import Context
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import (ConditionReachedException, ExternalShutdownException, ShutdownException,
                              SingleThreadedExecutor, TimeoutException)
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 from rclpy.task import Future
 
 from wmm_control.config_loader import preflight
 from wmm_control.errors import WmmError
-from wmm_control.nodes import exits
+from wmm_control.nodes import exits, rclpy_compat
 
 __all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "SubscriptionWait", "drain", "hot_loop_enabled", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
 
@@ -82,13 +81,13 @@ def _dispatcher(sub: Subscription):
     """(take, msg_type, raw, deliver) of a subscription: ``deliver(taken)`` calls its callback as an executor
     would (with the message info when the callback takes two arguments)."""
     callback = sub.callback
-    if sub._callback_type is Subscription.CallbackType.WithMessageInfo:  # noqa: SLF001
+    if rclpy_compat.delivers_message_info(sub):
         def deliver(taken):
             callback(*taken)
     else:
         def deliver(taken):
             callback(taken[0])
-    return sub.handle.take_message, sub.msg_type, sub.raw, deliver
+    return rclpy_compat.message_taker(sub), sub.msg_type, sub.raw, deliver
 
 
 def drain(subscription: Subscription, limit: int = 10_000) -> int:
@@ -110,19 +109,13 @@ def drain(subscription: Subscription, limit: int = 10_000) -> int:
 class SubscriptionWait:
     """Block until one of ``subscriptions`` has a message waiting, or a timeout: one rclpy wait set of those
     subscriptions alone, built once (the hot loop's wait, and the realtime sim's stepping thread waiting for the
-    command that answers its state). The caller keeps the subscriptions' handles alive while it waits."""
+    command that answers its state). The caller keeps the subscriptions' handles alive while it waits.
+
+    ``wait(timeout_ns)`` returns when a message is waiting on one of the subscriptions, or after ``timeout_ns``
+    (clipped at 0): :func:`~wmm_control.nodes.rclpy_compat.subscription_waiter`, bound once per instance."""
 
     def __init__(self, subscriptions: Sequence[Subscription], context: Context) -> None:
-        self._subs = list(subscriptions)
-        self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, context.handle)
-
-    def wait(self, timeout_ns: int) -> None:
-        """Return when a message is waiting on one of the subscriptions, or after ``timeout_ns`` (>= 0)."""
-        wait_set = self._wait_set
-        wait_set.clear_entities()
-        for sub in self._subs:
-            wait_set.add_subscription(sub.handle)
-        wait_set.wait(max(int(timeout_ns), 0))
+        self.wait: Callable[[int], None] = rclpy_compat.subscription_waiter(subscriptions, context)
 
 
 class HotLoop:
@@ -157,7 +150,7 @@ class HotLoop:
     def spin_until(self, future: Future, *, timeout_s: float | None = None) -> bool:
         """Serve until ``future`` is done, the context shuts down or ``timeout_s`` [wall] passes; True when
         the future is done. Raises ExternalShutdownException when the context was shut down."""
-        ctx = self.executor._context  # noqa: SLF001 - the context the executor (and the node) belong to
+        ctx = self.executor.context  # the context the executor (and the node) belong to
         subs = self.subscriptions
         end = None if timeout_s is None else time.monotonic_ns() + int(timeout_s * 1e9)
         clock = time.monotonic_ns

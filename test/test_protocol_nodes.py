@@ -53,8 +53,8 @@ def test_use_sim_time_and_fixed_parameters_are_refused_live(context, factory, se
         fut = client.set_parameters([Parameter(fixed, value=value)])
         assert _spin_until(ex, fut.done)
         assert not fut.result().results[0].successful  # read-only (rclpy's own check)
-        fut = client.set_parameters([Parameter("use_sim_time", value=True)])  # no change: accepted
-        assert _spin_until(ex, fut.done) and fut.result().results[0].successful
+        fut = client.set_parameters([Parameter("use_sim_time", value=True)])  # no change: refused too (read-only)
+        assert _spin_until(ex, fut.done) and not fut.result().results[0].successful
     finally:
         ex.shutdown()
         node.destroy_node()

@@ -10,7 +10,7 @@ callable, resolved once, so the hot paths pay no attribute lookups for the indir
 
 The module was written against rclpy :data:`RCLPY_WRITTEN_FOR`. At import it reads the installed version
 (:func:`installed_version`); on any other version, or where no distribution metadata says (a colcon install),
-it probes that every private name it relies on is still there (:func:`check`) and raises
+it probes that every private name it relies on is still there (:func:`require`) and raises
 :class:`~wmm_control.errors.RclpyCompatError` naming what changed; with every name present it logs one warning
 line (a different version) or nothing (no metadata).
 """
@@ -41,9 +41,10 @@ from rclpy.time_source import TimeSource
 
 from wmm_control.errors import RclpyCompatError
 
-__all__ = ["RCLPY_WRITTEN_FOR", "RCLError", "Compatibility", "installed_version", "check", "sim_time_active",
-           "clock_subscription", "drop_clock_subscription", "sim_time_setter", "parameter_overrides",
-           "mark_use_sim_time_read_only", "delivers_message_info", "message_taker", "subscription_waiter"]
+__all__ = ["RCLPY_WRITTEN_FOR", "RCLError", "Compatibility", "installed_version", "check", "require",
+           "sim_time_active", "clock_subscription", "drop_clock_subscription", "sim_time_setter",
+           "parameter_overrides", "mark_use_sim_time_read_only", "delivers_message_info", "message_taker",
+           "subscription_waiter"]
 
 RCLPY_WRITTEN_FOR = "7.1.6"  # the rclpy whose private names this module uses (ROS 2 Jazzy)
 _DISTRIBUTIONS = ("ros-rclpy", "rclpy")  # the rclpy wheel of this venv; a setuptools build of rclpy
@@ -142,12 +143,15 @@ def check(version: str | None = None, *, probe_always: bool = False) -> Compatib
     return Compatibility(version, tuple(what for what, there in _PROBES if not there()))
 
 
-def _check_at_import() -> None:
-    result = check()
+def require(version: str | None = None) -> Compatibility:
+    """:func:`check`, acted on (at import): RclpyCompatError when a private name is gone, one warning line when
+    rclpy is another version with every name there, nothing otherwise."""
+    result = check(version)
     if not result.ok:
         raise RclpyCompatError(result.message)
     if result.version is not None and result.version != RCLPY_WRITTEN_FOR:
         _log.warning(result.message)
+    return result
 
 
 # -- time ----------------------------------------------------------------------------------------------------
@@ -268,4 +272,4 @@ def subscription_waiter(subscriptions: Sequence[Subscription], context: Context)
     return wait
 
 
-_check_at_import()
+require()

@@ -24,7 +24,7 @@ from std_msgs.msg import Int64
 from std_srvs.srv import Trigger
 
 from wmm_control.nodes import qos, rclpy_compat
-from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock, clock_ns
+from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock, clock_ns, follow_clock_slowly
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, drain
 
 pytestmark = pytest.mark.timeout(60)
@@ -210,6 +210,27 @@ def test_state_clock_sets_the_node_clock_from_state_stamps_at_a_bounded_rate(con
         assert node.get_clock().now().nanoseconds == 0
     finally:
         node.destroy_node()
+
+
+def test_slow_clock_sets_the_node_clock_from_polled_clock_messages(context):
+    node = rclpy.create_node("slow_clock_test", context=context,
+                             parameter_overrides=[Parameter("use_sim_time", value=True)])
+    wall = rclpy.create_node("slow_clock_wall", context=context)
+    try:
+        assert follow_clock_slowly(wall) is None  # no sim time: nothing to follow
+        slow = follow_clock_slowly(node, period_s=3600.0)  # polled by hand here
+        assert rclpy_compat.clock_subscription(node) is None  # rclpy's own /clock callback is gone
+        pub = node.create_publisher(ClockMsg, qos.CLOCK, qos.CLOCK_QOS)
+        for t in (3_000_000, 4_000_000):
+            pub.publish(ClockMsg(clock=TimeMsg(sec=0, nanosec=t)))
+        end = time.monotonic() + 5.0
+        while slow.now_ns != 4_000_000 and time.monotonic() < end:
+            time.sleep(0.01)
+            slow.poll()
+        assert slow.now_ns == 4_000_000 and node.get_clock().now().nanoseconds == 4_000_000  # the newest wins
+    finally:
+        node.destroy_node()
+        wall.destroy_node()
 
 
 def test_hot_loop_timeout_shorter_than_a_slice_does_not_spin(context):

@@ -102,7 +102,7 @@ _PROBES: tuple[tuple[str, Callable[[], bool]], ...] = (
     ("Subscription._callback_type", lambda: _assigned(Subscription, "_callback_type")),
     ("Subscription.CallbackType.WithMessageInfo",
      lambda: hasattr(getattr(Subscription, "CallbackType", None), "WithMessageInfo")),
-    ("rclpy_implementation.Subscription.take_message", 
+    ("rclpy_implementation.Subscription.take_message",
      lambda: hasattr(getattr(_rclpy, "Subscription", None), "take_message")),
     *((f"rclpy_implementation.WaitSet.{m}", lambda m=m: hasattr(getattr(_rclpy, "WaitSet", None), m))
       for m in ("clear_entities", "add_subscription", "wait")),

@@ -38,7 +38,7 @@ from wmm_control.control.loop import ControlLoop, warm_up
 from wmm_control.errors import ConfigError
 from wmm_control.model.loaded import load_robot
 from wmm_control.model.robot import build_robot
-from wmm_control.nodes import qos
+from wmm_control.nodes import qos, rclpy_compat
 from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.nodes.graph import clock_error
 from wmm_control.nodes.messages import (CommandEncoder, InternalsEncoder, JointCommandEncoder, StateDecoder,
@@ -132,7 +132,7 @@ class ControllerNode(Node):
                                  lambda m, i: loop.on_reference(m, _seq(i), self._now_ns), qos.REFERENCE_QOS, raw=True)
         if realtime:  # as ros2_control's controller manager: a CPU-bound neighbour cannot stall the loop for long
             set_realtime_priority(REALTIME_PRIORITY, self.get_logger(), all_threads=True)
-        if realtime and self._time_source.ros_time_is_active:
+        if realtime and rclpy_compat.sim_time_active(self):
             # the rate_hz timer on sim time, ticked as the state of its tick time arrives (nodes.slow_clock)
             self._sim_timer = SimTimeTimer(self, loop.period_ns, self._on_timer, callback_group=group,
                                            rejected=loop.rejected)
@@ -140,7 +140,7 @@ class ControllerNode(Node):
             hot.append(self._sim_timer.subscription)
         elif realtime:  # use_sim_time:=false: a wall-clock timer
             self.create_timer(1.0 / P["rate_hz"], self._on_timer)
-        elif self._time_source.ros_time_is_active:  # lockstep ticks on the state stamps, which also set the
+        elif rclpy_compat.sim_time_active(self):  # lockstep ticks on the state stamps, which also set the
             # node clock (it only stamps /diagnostics): no /clock subscription, no wake-up per step for it
             loop.on_state = StateClock(self, period_s=CLOCK_POLL_PERIOD_S).on_state
         self.hot_subscriptions = hot  # served by nodes.spin.HotLoop under `ros2 run`

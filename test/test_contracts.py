@@ -20,6 +20,7 @@ from wmm_control.reference import Trajectory, make_trajectory
 from wmm_control.runner import Experiment, build_experiment
 from wmm_control.scenario import load_scenario
 from wmm_sim.plants import PLANTS, Plant, PlantMetrics, make_plant
+from wmm_sim.stepper import SimStepper
 
 CONFIGS = ["paper_fig5_9.yaml", "type_1_1.yaml", "type_1_2.yaml", "type_2_0.yaml", "type_2_1.yaml", "type_3_0.yaml"]
 
@@ -120,8 +121,9 @@ def _plant_cases():
 
 @pytest.mark.parametrize("config,kind", list(_plant_cases()))
 def test_plant_keeps_its_contract(config, kind):
-    """reset → t = 0 at q0 at rest; step(τ) returns the (p,) torque applied (saturated at ±tau_max), advances t by
-    dt and gives fresh q (nq,), v (p,), wheel_angles (n_wheels,)."""
+    """reset → t = 0 at q0 at rest; step(τ) returns the (p,) torque applied (τ as given: the one clip is the
+    sim's SimStepper, which saturates at ±tau_max), advances t by dt and gives fresh q (nq,), v (p,), wheel_angles
+    (n_wheels,)."""
     sim = load_scenario(config, [f"sim.plant={kind}"]).sim
     desc = load_description(sim["model.description"])
     if kind == "mujoco" and not desc.mujoco:
@@ -136,9 +138,12 @@ def test_plant_keeps_its_contract(config, kind):
     assert np.asarray(plant.tau_max).shape == (p,)
     q0 = plant.q
     tau = np.where(np.arange(p) % 2 == 0, 1e3, -1e3)  # beyond every limit, both signs
-    applied = plant.step(tau)
+    stepper = SimStepper(plant, mode="lockstep", steps=None, outbox=None, actuators=list(desc.actuators),
+                         order=np.arange(p))
+    applied = stepper.step(tau)  # (the one clip, then plant.step)
     assert applied.shape == (p,)
     np.testing.assert_array_equal(applied, np.sign(tau) * plant.tau_max)
+    assert stepper.k == 1 and stepper.tau_applied is applied
     assert plant.t == pytest.approx(plant.dt)
     assert plant.q.shape == (nq,) and plant.v.shape == (p,) and plant.wheel_angles.shape == (nw,)
     assert plant.q is not q0 and np.all(np.isfinite(plant.v)) and np.any(plant.v != 0.0)

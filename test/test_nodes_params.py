@@ -13,6 +13,7 @@ from wmm_control.nodes.inprocess import InProcessStack
 from wmm_control.reference import make_trajectory
 from wmm_control.scenario import load_scenario
 from wmm_sim.plants import make_plant
+from wmm_sim.stepper import SimStepper
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -61,13 +62,16 @@ def headless_torques(scn, steps: int, change_at: int | None, change: dict):
     nominal = build_robot(ctl["model.description"], ctl["model.theta_d"], ctl["model.nominal_scale"])
     ctrl, plant = make_controller(ctl, nominal), make_plant(scn.sim)
     traj = make_trajectory(scn.reference, 0, 2)
+    desc = nominal.desc
+    stepper = SimStepper(plant, mode="lockstep", steps=None, outbox=None, actuators=list(desc.actuators),
+                         order=np.arange(desc.p))  # (the sim's one clip)
     out = []
     for k in range(steps):
         if k == change_at:
             ctl.update(change)
             ctrl.configure(ctl)
         tau, _ = ctrl.step(k * plant.dt, plant.q, plant.v, *traj.sample(k * plant.dt))
-        out.append(plant.step(tau))
+        out.append(stepper.step(tau))
     return np.array(out)
 
 

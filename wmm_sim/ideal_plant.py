@@ -1,7 +1,8 @@
 r"""The paper's own plant: the reduced model (1)-(6), no slip, integrated with classical RK4 at a fixed step.
 
 State: q = [x, y, φ, γ, q_r], v = [η, γ̇, q̇_r] and the wheel angles (for /joint_states). The input is held
-over a step (zero-order hold); saturation |τ| ≤ limits.torque is applied here, as on a real drive.
+over a step (zero-order hold); saturation |τ| ≤ tau_max = min(limits.torque, the file's limit) is the sim's
+one clip (:meth:`wmm_sim.stepper.SimStepper.apply`), not the plant's.
 
 .. math::  \dot q = H(q) v,\qquad M_a(q)\dot v = B_a(\mathrm{sat}(\tau_a)) - C_a v - D_a v - \tau_d(t, v).
 
@@ -72,11 +73,11 @@ class IdealPlant:
             k[sw] = dyn.wheel_rates(q, v)
 
     def step(self, tau: np.ndarray) -> np.ndarray:
-        """Advance one dt under the (saturated) torque; returns the torque actually applied."""
+        """Advance one dt under τ_a as given (the one clip to ±tau_max is the caller's,
+        :meth:`wmm_sim.stepper.SimStepper.apply`); returns the torque applied (zero for a non-finite one)."""
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (self.robot.p,) or not all(map(math.isfinite, tau.tolist())):
             tau = self._zeros_p  # never integrate a non-finite effort
-        tau = np.minimum(np.maximum(tau, -self.tau_max), self.tau_max)
         h, t, X, K, Xs = self.dt, self.t, self._X, self._K, self._Xs
         try:  # a diverging stage state makes the solve of (3) raise: the plant has gone unstable
             self._f(t, X, tau, K[0])

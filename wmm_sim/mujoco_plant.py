@@ -148,7 +148,6 @@ class MujocoPlant:
         self._readout_args = (qpos, qvel, fq, fv, self._q_idx, self._v_idx, self._wheel_q_idx, self._wheel_geom,
                               self._wheel_int, self._q_buf, self._v_buf, self._angles_buf, self._slip)
         self._zero_p = np.zeros(p)
-        self._neg_tau_max = -self.tau_max
 
         self._warnings = self.data.warning.number  # a view: MuJoCo's warning counters
         self._settle()
@@ -233,13 +232,14 @@ class MujocoPlant:
 
     # -- stepping -----------------------------------------------------------------------------------
     def step(self, tau: np.ndarray) -> np.ndarray:
-        """Advance one dt under the saturated torque (zero-order hold); returns the torque applied."""
+        """Advance one dt under τ_a as given (zero-order hold; the one clip to ±tau_max is the caller's,
+        :meth:`wmm_sim.stepper.SimStepper.apply`); returns the torque applied."""
         mj, model, data = self._mj, self.model, self.data
         tau = np.asarray(tau, dtype=float)
         if tau.shape != self.tau_max.shape or not math.isfinite(sum(tau.tolist())):
             tau = self._zero_p  # never integrate a non-finite effort
         ctrl = self._ctrl
-        np.minimum(np.maximum(tau, self._neg_tau_max, out=ctrl), self.tau_max, out=ctrl)  # saturated, into ctrl
+        ctrl[:] = tau
         applied = ctrl.copy()
         if self.disturbance.enabled:
             k0, h = self._k * self.n_sub, self.physics_dt
@@ -353,7 +353,7 @@ class MujocoPlant:
         return self._gamma_maps(gamma)[1] @ self.disturbance(t, np.asarray(v, dtype=float))
 
     def acceleration(self, tau: np.ndarray, *, disturbance: bool = True) -> np.ndarray:
-        r"""MuJoCo's instantaneous v̇ [m/s², rad/s², …] at the current state under the saturated ``tau``
+        r"""MuJoCo's instantaneous v̇ [m/s², rad/s², …] at the current state under ``tau`` as given
         (and τ_da(t, v) if ``disturbance``), in the controller's coordinates; does not advance the state.
 
         From qacc: u̇ = Rᵀ p̈ − ω × u (body-frame acceleration of P_o), φ̈ ≈ (ω̇_y R₂₁ + ω̇_z R₂₂)/(R₂₁² + R₂₂²)
@@ -362,7 +362,7 @@ class MujocoPlant:
         """
         mj, model, data = self._mj, self.model, self.data
         ctrl, qfrc = data.ctrl.copy(), data.qfrc_applied.copy()
-        data.ctrl[:] = np.clip(np.asarray(tau, dtype=float), -self.tau_max, self.tau_max)
+        data.ctrl[:] = np.asarray(tau, dtype=float)
         data.qfrc_applied[:] = 0.0
         if disturbance and self.disturbance.enabled:
             data.qfrc_applied[self._act_v] = self.disturbance_forces(self.t, self.v)

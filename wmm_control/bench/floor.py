@@ -46,8 +46,8 @@ from wmm_control.nodes.spin import HotCallbackGroup, drain, hot_loop_enabled, ru
 from wmm_control.nodes.controller_node import REALTIME_PRIORITY as ANSWER_PRIORITY
 from wmm_control.protocol import START_SETTLE_S
 from wmm_sim.stepper import MAX_LAG_PERIODS
-from wmm_sim.nodes.sim_node import REALTIME_PRIORITY as PACER_PRIORITY
-from wmm_sim.nodes.sim_node import REALTIME_SWITCH_INTERVAL_S as SWITCH_INTERVAL_S
+from wmm_sim.nodes.realtime_thread import REALTIME_PRIORITY as PACER_PRIORITY
+from wmm_sim.nodes.realtime_thread import REALTIME_SWITCH_INTERVAL_S as SWITCH_INTERVAL_S
 
 __all__ = ["floor_miss_fraction", "PacerNode", "AnswerNode", "STATE_TOPIC", "ANSWER_TOPIC", "JOINTS", "main"]
 

@@ -15,7 +15,9 @@ from wmm_control.nodes import qos
 from wmm_control.nodes.graph import clock_error
 from wmm_control.protocol import START_SETTLE_S
 
-__all__ = ["StartGate"]
+__all__ = ["StartGate", "GIVE_WAY_CHECK_S"]
+
+GIVE_WAY_CHECK_S = 0.25  # [s, wall] until its first step, a sim looks this often for another /clock publisher
 
 
 class StartGate:
@@ -27,6 +29,7 @@ class StartGate:
         self.wait_controller = wait_controller
         self.wait_for_subscribers = list(wait_for_subscribers)
         self._ready_since: float | None = None
+        self._give_way_s = 0.0
         self.waiting_for = "start"
         self.clock_error = ""
 
@@ -76,3 +79,13 @@ class StartGate:
             return missing
         self.waiting_for = ""
         return None
+
+    def give_way(self) -> bool:
+        """Until its first step (while the state of t = 0 waits for its answer): whether another sim has appeared on
+        the domain since the start (looked at every GIVE_WAY_CHECK_S); the sim then refuses to go on."""
+        now = time.monotonic()
+        if now - self._give_way_s < GIVE_WAY_CHECK_S:
+            return False
+        self._give_way_s = now
+        self.clock_error = clock_error(self.node)
+        return bool(self.clock_error)

@@ -1,10 +1,9 @@
 """`wmm_sim`: the plant as a ROS 2 node, clock master of the stack — the wiring of :class:`wmm_sim.stepper.SimStepper`.
 
-Publishes /clock, joint_states and odom (:class:`wmm_sim.nodes.sim_outbox.DdsSimOutbox`), applies the controller's
-stamped commands (wmm_controller/joint_commands) and, in realtime, Float64MultiArray commands
-(wmm_controller/commands), saturated; offers ``~/pause`` (std_srvs/SetBool), ``~/step`` and ``~/reset``
-(std_srvs/Trigger). The plant is whatever ``plant`` names (:func:`wmm_sim.plants.make_plant`). What it accepts
-follows :mod:`wmm_control.protocol` (docs/protocol.md): commands from one writer only, each checked.
+Publishes /clock, joint_states and odom (:class:`wmm_sim.nodes.sim_outbox.DdsSimOutbox`), applies the stamped
+commands (wmm_controller/joint_commands) and, in realtime, Float64MultiArray commands (wmm_controller/commands);
+offers ``~/pause`` (std_srvs/SetBool), ``~/step`` and ``~/reset`` (std_srvs/Trigger). The plant is whatever
+``plant`` names (:func:`wmm_sim.plants.make_plant`); what it accepts follows :mod:`wmm_control.protocol`.
 
 Modes (parameter ``mode``), both in the stepper (its module docstring has the rules):
 
@@ -13,10 +12,9 @@ Modes (parameter ``mode``), both in the stepper (its module docstring has the ru
   ``reoffer_period`` while it waits. The commands are served by :class:`wmm_control.nodes.spin.HotLoop` under
   `ros2 run`; no timer or sleep is on the stepping path.
 - ``realtime``: once a controller answered the state of t = 0 (``wait_for_controller``), sim time follows wall
-  time on a thread of its own (:func:`wmm_sim.stepper.run_realtime`, absolute-deadline sleeps, SCHED_FIFO where
-  permitted), which also takes the commands itself and steps ahead on the answer. The executor serves services,
-  parameters and diagnostics; the stepper's lock (a :class:`wmm_sim.fair_lock.FairLock`) guards what the two
-  threads share and lets a waiting callback in between two steps.
+  time on a thread of its own (:class:`wmm_sim.nodes.realtime_thread.SteppingThread`), which takes the commands
+  itself and steps ahead on the answer; the executor serves services, parameters and diagnostics, and the
+  stepper's lock (a :class:`wmm_sim.fair_lock.FairLock`) lets a waiting callback in between two steps.
 
 Either mode stops after ``duration`` sim seconds (0 = never): no state is published after the last step, and the
 process exits. Time stamps are sim time, t_k = k dt (integer nanoseconds).
@@ -24,8 +22,6 @@ process exits. Time stamps are sim time, t_k = k dt (integer nanoseconds).
 
 from __future__ import annotations
 
-import sys
-import threading
 import time
 
 import numpy as np
@@ -42,24 +38,22 @@ from wmm_control.nodes import qos
 from wmm_control.nodes.graph import clock_error
 from wmm_control.nodes.messages import actuator_order
 from wmm_control.nodes.ros_params import LiveParams
-from wmm_control.nodes.spin import HotCallbackGroup, SubscriptionWait, drain, run_main, set_realtime_priority
+from wmm_control.nodes.spin import HotCallbackGroup, drain, run_main
 from wmm_control.params import SCHEMAS
 from wmm_control.topics import publish_every
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.fair_lock import FairLock
 from wmm_sim.nodes.handshake import StartGate
+from wmm_sim.nodes.realtime_thread import SteppingThread
 from wmm_sim.nodes.sim_outbox import DdsSimOutbox
 from wmm_sim.plants import make_plant
-from wmm_sim.stepper import SimStepper, run_realtime
+from wmm_sim.stepper import SimStepper
 
 __all__ = ["SimNode", "main"]
 
 NODE_NAME = "wmm_sim"
 HANDSHAKE_PERIOD_S = 0.01  # [s, wall] how often the lockstep start condition is checked
 DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
-REALTIME_PRIORITY = 20  # realtime: SCHED_FIFO priority of the stepping thread, where the OS permits it
-REALTIME_SWITCH_INTERVAL_S = 2e-4  # realtime: the GIL hand-over interval (CPython's default 5 ms > dt)
-GIVE_WAY_CHECK_S = 0.25  # [s, wall] until its first step, a sim looks this often for another /clock publisher
 END_ACK_STOPPED_S = 2.0  # [s, wall] the end acknowledgement wait when a signal stopped the run
 REFUSE_LINGER_S = 2.0  # [s, wall] a sim refusing to start stays (idle, ERROR) this long before it exits
 
@@ -103,9 +97,11 @@ class SimNode(Node):
                                   order=actuator_order(desc, P["actuators"]),
                                   publish_every=publish_every(plant.dt, P["publish_rate_hz"]),
                                   command_timeout=P["command_timeout"], on_start=self._start_realtime,
-                                  on_end=self._on_end, take_commands=self._take_commands, log=self.get_logger(),
+                                  on_end=self._on_end, log=self.get_logger(),
                                   lock=self._lock)
         self.stepper.set_torque_limit(P["limits.torque"])
+        self.stepping = SteppingThread(self, self.stepper, (self._jcmd_sub, self._cmd_sub), self._cmd_group)
+        self.stepper.take_commands = self.stepping.take_commands
         self.plant, self.steps = plant, steps
         if P["viz_rate_hz"] > 0:  # visualization_msgs/MarkerArray of the robot (wmm_sim.nodes.markers)
             from wmm_sim.nodes.markers import SimMarkers
@@ -127,14 +123,11 @@ class SimNode(Node):
         self.finished = Future()
         self._refused = False
         self.clock_error = ""
-        self._give_way_check_s = 0.0
         self._diag_sim0, self._diag_wall0 = 0.0, time.monotonic()
         self._wall0 = 0.0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._handshake_timer = self.create_timer(HANDSHAKE_PERIOD_S, self._check_start, clock=self._steady)
         self.create_timer(min(0.1, P["reoffer_period"] / 2), self._locked(self._reoffer), clock=self._steady)
-        self._step_thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self.realtime_started = Future()  # done when the realtime stepping thread starts
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics_timer, clock=self._steady)
         self.get_logger().info(f"{self.mode} sim, plant {plant.name}, dt {plant.dt} s, "
@@ -211,27 +204,8 @@ class SimNode(Node):
 
     def _start_realtime(self) -> None:
         """The stepper started a realtime run: the stepping thread from now on (the lock held or before spinning)."""
-        sys.setswitchinterval(min(sys.getswitchinterval(), REALTIME_SWITCH_INTERVAL_S))
-        # the DDS threads (receiving the commands) above any CPU-bound neighbour; the stepping thread above them
-        set_realtime_priority(REALTIME_PRIORITY - 1, self.get_logger(), all_threads=True)
-        self._cmd_group.claimed = True  # from now on the stepping thread takes the commands
-        self._step_thread = threading.Thread(target=self._step_loop, name="wmm_sim_steps", daemon=True)
-        self._step_thread.start()
+        self.stepping.start()
         self.realtime_started.set_result(True)
-
-    def _step_loop(self) -> None:
-        set_realtime_priority(REALTIME_PRIORITY, self.get_logger())
-        subs = (self._jcmd_sub, self._cmd_sub)
-        waiter = SubscriptionWait(list(subs), self.context)
-
-        def wait(timeout_ns: int) -> None:
-            with subs[0].handle, subs[1].handle:
-                waiter.wait(timeout_ns)
-        try:
-            run_realtime(self.stepper, wait, self._stop, self.context.ok)
-        except Exception as err:  # noqa: BLE001 - shutdown races (context gone while publishing)
-            if self.context.ok() and not self._stop.is_set():
-                self.get_logger().error(f"realtime stepping stopped: {err}")
 
     # -- commands in, end of run ----------------------------------------------------------------------------
     def _on_joint_command(self, msg: bytes, info: dict | None) -> None:
@@ -239,12 +213,6 @@ class SimNode(Node):
 
     def _on_command(self, msg: bytes, info: dict | None) -> None:
         self.stepper.on_command(msg, _seq(info))
-
-    def _take_commands(self) -> None:
-        """Realtime: the commands that arrived since the last look (the lock held)."""
-        if self._cmd_group.claimed:
-            drain(self._jcmd_sub)
-            drain(self._cmd_sub)
 
     def _viz_state(self):
         """Realtime markers: (t_ns, q, wheel angles) of the plant now, copied under the stepping lock."""
@@ -258,13 +226,10 @@ class SimNode(Node):
         st = self.stepper
         if not st.pending.waiting or st.finished:
             return
-        now = time.monotonic()
-        if st.k == 0 and now - self._give_way_check_s >= GIVE_WAY_CHECK_S:
-            self._give_way_check_s = now
-            self.clock_error = clock_error(self)
-            if self.clock_error:
-                self._refuse_start(self.clock_error)
-                return
+        if st.k == 0 and self.gate.give_way():
+            self.clock_error = self.gate.clock_error
+            self._refuse_start(self.clock_error)
+            return
         st.reoffer(self.params.values["reoffer_period"])
 
     def _on_end(self, reason: str) -> None:
@@ -285,10 +250,7 @@ class SimNode(Node):
     def destroy_node(self) -> None:
         """Stop the realtime stepping thread (if any), announce the end of a run stopped early (a signal), then
         destroy the node."""
-        self._stop.set()
-        thread = self._step_thread
-        if thread is not None and thread is not threading.current_thread():
-            thread.join(timeout=2.0)
+        self.stepping.join()
         if self.stepper.started and not self.out.announced and self.context.ok():
             try:
                 with self._lock:

@@ -13,7 +13,7 @@ keeps only ``depth`` unacknowledged samples, so the recorded streams are publish
 """
 
 __all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
-           "MARKERS", "RECORDED_DEPTH", "publish_every", "canonical"]
+           "APPLIED", "MARKERS", "RECORDED_DEPTH", "publish_every", "canonical"]
 
 CLOCK = "/clock"
 JOINT_STATES = "joint_states"
@@ -23,6 +23,7 @@ COMMANDS = "wmm_controller/commands"  # Float64MultiArray: realtime input of the
 JOINT_COMMANDS = "wmm_controller/joint_commands"  # stamped JointState: the controller's command (protocol v2)
 INTERNALS = "wmm_controller/internals"
 DIAGNOSTICS = "diagnostics"  # relative too: each stack's own (remap to /diagnostics to merge several)
+APPLIED = "wmm_sim/applied"  # stamped JointState: the effort the sim applied over each step, and its source
 MARKERS = "wmm_sim/markers"  # visualization_msgs/MarkerArray: the robot, its reference path, the end-effector trail
 RECORDED_DEPTH = 1000
 

@@ -43,7 +43,8 @@ from wmm_control.protocol import Partner, PendingState, Reason, log_due
 from wmm_control.nodes.messages import CommandDecoder, JointCommandDecoder  # (wire: once it lands)
 from wmm_sim.fair_lock import FairLock
 
-__all__ = ["SimStepper", "SimOutbox", "StepObserver", "run_realtime", "MAX_LAG_PERIODS", "COMMAND_WINDOW",
+__all__ = ["SimStepper", "SimOutbox", "StepObserver", "run_realtime", "APPLIED_SOURCES", "MAX_LAG_PERIODS",
+           "COMMAND_WINDOW",
            "COMMAND_PARTNER_TIMEOUT_S", "STALL_REPORT_S", "OK", "WARN", "ERROR"]
 
 MAX_LAG_PERIODS = 5  # realtime: a step later than this many periods resynchronises the deadline
@@ -51,6 +52,10 @@ COMMAND_WINDOW = 64  # the partner's next sequence numbers a stamped command may
 COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is given up (a restarted one pairs)
 STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN in the report
 OK, WARN, ERROR = 0, 1, 2  # report levels (diagnostic_msgs/DiagnosticStatus' values)
+#: where the effort of a step came from: the answer to the state it starts from (lockstep: always); realtime, the
+#: newest command answering an older state (a missed period), an unstamped Float64MultiArray command, zero effort
+#: by the watchdog (the newest command older than command_timeout), or zero effort before any command
+APPLIED_SOURCES = ("answer", "late", "array", "watchdog", "none")
 
 
 class SimOutbox(Protocol):
@@ -64,6 +69,10 @@ class SimOutbox(Protocol):
 
     def state(self, payload: Any) -> None:
         """Publish an encoded state (joint_states, then odom)."""
+
+    # optional: an outbox without it records no applied efforts (the headless runner logs them itself)
+    def applied(self, t_ns: int, tau: np.ndarray, source: str) -> None:
+        """The effort applied over the step from t_ns (actuator order) and where it came from (APPLIED_SOURCES)."""
 
 
 class StepObserver(Protocol):
@@ -150,6 +159,9 @@ class SimStepper:
         self.plant_error = ""  # what the plant raised, when the run ended on a PlantError
         self.waiting_for = "start"  # what the start still waits for ('' once running): the host's handshake
         self.tau_applied: np.ndarray | None = None  # the effort of the last step (None before the first)
+        self._applied = getattr(outbox, "applied", None)  # the outbox records every step's effort (or not)
+        self._applied_step: tuple[int, str] | None = None  # (t_ns, source) of the step not yet recorded
+        self.applied_seq = 0  # steps recorded (applied messages)
         self._payload = None  # the last state published (for re-offers)
         self._held: np.ndarray | None = None  # lockstep: the command for state k, held while paused
         self._budget = 0  # lockstep: steps granted by ~/step while paused
@@ -185,9 +197,11 @@ class SimStepper:
         self.k += 1
         return applied
 
-    def _plant_step(self, tau) -> bool:
-        """One step as the node runs it; False when the run ended with it (the last step, or a plant error)."""
+    def _plant_step(self, tau, source: str) -> bool:
+        """One step as the node runs it; False when the run ended with it (the last step, or a plant error). Its
+        applied effort is recorded by :meth:`_record_applied` (at once when the run ends with it)."""
         self.stats.start()
+        t_ns = self.k * self.dt_ns
         try:
             self.step(tau)
         except PlantError as err:
@@ -199,10 +213,20 @@ class SimStepper:
             return False
         finally:
             self.stats.stop()
+        self._applied_step = (t_ns, source)
         if self.steps is not None and self.k >= self.steps:
+            self._record_applied()
             self.finish()
             return False
         return True
+
+    def _record_applied(self) -> None:
+        """The outbox's record of the last step's effort (off the critical path: after the next state went out)."""
+        if self._applied_step is not None and self._applied is not None:
+            t_ns, source = self._applied_step
+            self._applied(t_ns, self.tau_applied, source)
+            self.applied_seq += 1
+        self._applied_step = None
 
     def finish(self) -> None:
         """The end of the run (the last step, a plant error): observers, then the host's on_end, once."""
@@ -355,8 +379,9 @@ class SimStepper:
 
     def _advance(self, tau: np.ndarray) -> None:
         """Lockstep: one plant step under tau, then the next state (unless the run ended)."""
-        if self._plant_step(tau):
+        if self._plant_step(tau, "answer"):
             self.publish_state()
+            self._record_applied()
 
     # -- realtime ---------------------------------------------------------------------------------------------
     def _realtime_command(self) -> np.ndarray:
@@ -418,9 +443,17 @@ class SimStepper:
             self.events.add("missed_periods")
         self._step_wall = self.clock()
         self.step_taken_s = float("nan") if self._cmd_wall is None else self._cmd_wall
-        if self._plant_step(self._realtime_command()):
+        tau = self._realtime_command()
+        if self.watchdog_active:
+            source = "none" if self._cmd_wall is None else "watchdog"
+        elif self._cmd_stamp_ns is None:
+            source = "array"
+        else:
+            source = "answer" if self._cmd_stamp_ns == self.k * self.dt_ns else "late"
+        if self._plant_step(tau, source):
             payload = self.encode() if self.k % self.publish_every == 0 else None
             self._ahead = (self.k * self.dt_ns, payload)
+            self._record_applied()  # (before the deadline: the state of this period is out already)
         self.step_done_s = self.clock()
 
     def _publish_ahead(self) -> None:

@@ -20,12 +20,13 @@ from wmm_control.topics import RECORDED_DEPTH, canonical
 
 # The bag tools' names: the root-namespace form of the stack's topics (a bag of a namespaced stack records
 # /robot1/joint_states …; the recorder stores the namespace and the reader maps the names back).
-CLOCK, JOINT_STATES, ODOM, REFERENCE, COMMANDS, JOINT_COMMANDS, INTERNALS, DIAGNOSTICS, MARKERS = (
-    canonical(n) for n in (_names.CLOCK, _names.JOINT_STATES, _names.ODOM, _names.REFERENCE, _names.COMMANDS,
-                           _names.JOINT_COMMANDS, _names.INTERNALS, _names.DIAGNOSTICS, _names.MARKERS))
+CLOCK, JOINT_STATES, ODOM, APPLIED, REFERENCE, COMMANDS, JOINT_COMMANDS, INTERNALS, DIAGNOSTICS, MARKERS = (
+    canonical(n) for n in (_names.CLOCK, _names.JOINT_STATES, _names.ODOM, _names.APPLIED, _names.REFERENCE,
+                           _names.COMMANDS, _names.JOINT_COMMANDS, _names.INTERNALS, _names.DIAGNOSTICS,
+                           _names.MARKERS))
 
 __all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "CLOCK", "JOINT_STATES", "ODOM",
-           "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS", "contract_qos", "clock_ns",
+           "APPLIED", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS", "contract_qos", "clock_ns",
            "header_stamp_ns", "valid_clock_ns", "valid_header_stamp_ns", "OWNED", "node_topic"]
 
 
@@ -58,6 +59,7 @@ STACK_TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
     TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", depth=RECORDED_DEPTH, transient_local=True),
     TopicSpec(JOINT_STATES, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
     TopicSpec(ODOM, "nav_msgs/msg/Odometry", depth=RECORDED_DEPTH),
+    TopicSpec(APPLIED, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
     TopicSpec(REFERENCE, "trajectory_msgs/msg/JointTrajectory", depth=1, transient_local=True),
     TopicSpec(JOINT_COMMANDS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
     TopicSpec(COMMANDS, "std_msgs/msg/Float64MultiArray", depth=RECORDED_DEPTH),
@@ -75,7 +77,7 @@ DEFAULT_TOPICS: dict[str, TopicSpec] = {
 
 # The topics the stack owns: relative names in the nodes (they move with a namespace); the others (/clock,
 # /parameter_events, /rosout) are global.
-OWNED = (JOINT_STATES, ODOM, REFERENCE, COMMANDS, JOINT_COMMANDS, INTERNALS, DIAGNOSTICS, MARKERS)
+OWNED = (JOINT_STATES, ODOM, APPLIED, REFERENCE, COMMANDS, JOINT_COMMANDS, INTERNALS, DIAGNOSTICS, MARKERS)
 
 
 def node_topic(name: str) -> str:

@@ -43,6 +43,7 @@ from wmm_control.nodes.preview import PreviewWindow
 from wmm_control.protocol import ECHO_WIDTH, Reason, echo_of, stamp_ok
 
 __all__ = ["NS", "stamp_ns", "set_stamp", "joint_names", "actuator_order", "StateEncoder", "StateDecoder",
+           "AppliedEncoder",
            "CommandEncoder", "CommandDecoder", "JointCommandEncoder", "JointCommandDecoder", "InternalsEncoder",
            "internal_names", "INTERNAL_COUNTERS", "reference_message", "read_reference"]
 
@@ -299,6 +300,23 @@ class JointCommandEncoder:
             self.effort[:] = 0.0
         else:
             self.effort[:] = tau_a[self.order]
+        return bytes(w.data)
+
+
+class AppliedEncoder:
+    """The sim's record of a step (serialized sensor_msgs/JointState on wmm_sim/applied): header.stamp = the state
+    the step started from, header.frame_id = where the effort came from (wmm_sim.stepper.APPLIED_SOURCES), name =
+    the actuators (robot file order), effort = the effort applied over the step."""
+
+    def __init__(self, actuators: list[str], sources: tuple[str, ...]):
+        self._writers = {src: JointStateWriter(list(actuators), (0, 0, len(actuators)), frame_id=src)
+                         for src in sources}
+
+    def encode(self, t_ns: int, tau: np.ndarray, source: str) -> bytes:
+        """The step from t_ns under ``tau`` (robot file order), of ``source``."""
+        w = self._writers[source]
+        w.set_stamp(t_ns)
+        w.effort[:] = tau
         return bytes(w.data)
 
 

@@ -27,17 +27,17 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM,
-                                RECORDED_DEPTH, REFERENCE)
+from wmm_control.topics import (APPLIED, CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES,
+                                ODOM, RECORDED_DEPTH, REFERENCE)
 
-__all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
+__all__ = ["CLOCK", "JOINT_STATES", "ODOM", "APPLIED", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
            "STATE_QOS", "STATE_READER_REALTIME_QOS", "COMMAND_QOS", "COMMAND_READER_QOS", "INTERNALS_QOS", "REFERENCE_QOS", "CLOCK_QOS",
            "CLOCK_READER_QOS", "DIAGNOSTICS_QOS", "SIM_STREAMS", "STACK_STREAMS"]
 
 
 #: The streams the sim publishes, and every stream of the closed loop (what a recorder must see).
-SIM_STREAMS = (CLOCK, JOINT_STATES, ODOM)
-STACK_STREAMS = (CLOCK, JOINT_STATES, ODOM, REFERENCE, JOINT_COMMANDS, INTERNALS)
+SIM_STREAMS = (CLOCK, JOINT_STATES, ODOM, APPLIED)
+STACK_STREAMS = (CLOCK, JOINT_STATES, ODOM, APPLIED, REFERENCE, JOINT_COMMANDS, INTERNALS)
 
 
 def _reliable(depth: int, transient_local: bool = False) -> QoSProfile:

@@ -1,7 +1,8 @@
 """The sim node's publishers as the stepper's outbox, and its end-of-run handshake (/diagnostics).
 
 :class:`DdsSimOutbox` is the :class:`wmm_sim.stepper.SimOutbox` of the sim node: /clock, joint_states and odom
-encoded in place (:class:`wmm_control.wire.StateEncoder`) and published as serialized messages; it also owns
+encoded in place (:class:`wmm_control.wire.StateEncoder`) and published as serialized messages, and every step's
+applied effort on wmm_sim/applied (:class:`wmm_control.wire.AppliedEncoder`); it also owns
 /diagnostics and what the sim says there at the end of a run (protocol.EndOfRun: what a complete record of the
 run holds, the plant error that stopped it, the plant's extra metrics) and the bounded wait for the readers'
 acknowledgements, so that a recorder gets the run's tail before the writers go away.
@@ -23,7 +24,8 @@ from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.protocol import END_ACK_TIMEOUT_S, END_OF_RUN_STATUS, EndOfRun
 from wmm_control.topics import canonical
-from wmm_control.nodes.messages import StateEncoder, set_stamp
+from wmm_control.nodes.messages import AppliedEncoder, StateEncoder, set_stamp
+from wmm_sim.stepper import APPLIED_SOURCES
 
 __all__ = ["DdsSimOutbox", "LEVELS"]
 
@@ -36,9 +38,11 @@ class DdsSimOutbox:
     def __init__(self, node, desc, name: str) -> None:
         self.node, self.name = node, name
         self._encoder = StateEncoder(desc)
+        self._applied = AppliedEncoder(list(desc.actuators), APPLIED_SOURCES)
         self.clock_pub = node.create_publisher(ClockMsg, qos.CLOCK, qos.CLOCK_QOS)
         self.js_pub = node.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
         self.odom_pub = node.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
+        self.applied_pub = node.create_publisher(JointState, qos.APPLIED, qos.STATE_QOS)
         self.diag_pub = node.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
         self._announced = False
 
@@ -57,6 +61,9 @@ class DdsSimOutbox:
         js, odom = payload
         self.js_pub.publish(js)
         self.odom_pub.publish(odom)
+
+    def applied(self, t_ns: int, tau, source: str) -> None:
+        self.applied_pub.publish(self._applied.encode(t_ns, tau, source))
 
     # -- /diagnostics -------------------------------------------------------------------------------------------
     def status(self, t_ns: int, level: int, message: str, values, *, name: str | None = None) -> None:
@@ -93,7 +100,7 @@ class DdsSimOutbox:
                         name=f"{self.name}: extra_metrics")
             self.acked([self.diag_pub], 2.0)
         self.announce(stepper, reason)
-        if not self.acked([self.diag_pub, self.clock_pub, self.js_pub, self.odom_pub], timeout_s):
+        if not self.acked([self.diag_pub, self.clock_pub, self.js_pub, self.odom_pub, self.applied_pub], timeout_s):
             stepper.events.add("end_not_acknowledged")
 
     def announce(self, stepper, reason: str) -> None:
@@ -103,7 +110,7 @@ class DdsSimOutbox:
         self._announced = True
         end = EndOfRun(stepper.mode, reason, stepper.last_state_ns,
                        {canonical(qos.CLOCK): stepper.clock_seq, canonical(qos.JOINT_STATES): stepper.js_seq,
-                        canonical(qos.ODOM): stepper.js_seq})  # the root-namespace names, whatever the namespace
+                        canonical(qos.ODOM): stepper.js_seq, canonical(qos.APPLIED): stepper.applied_seq})  # the root-namespace names, whatever the namespace
         self.status(stepper.k * stepper.dt_ns, 0, reason, end.values(), name=END_OF_RUN_STATUS)
 
     @property

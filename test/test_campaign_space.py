@@ -4,7 +4,7 @@ import pytest
 
 from wmm_control.campaign.space import ALL_ELEMENTS, Assignment, apply_assignments, grid_design, parse_vary, \
     sample_design
-from wmm_control.campaign.sweep import run_seed
+from wmm_control.campaign.sweep_runs import run_seed
 from wmm_control.errors import ConfigError
 from wmm_control.scenario import load_scenario
 

@@ -1,5 +1,5 @@
 """`wmm sweep --config FILE --vary node.param=LOW:HIGH ... [--grid K | --samples N] [--seed S] [--duration S]
-[--workers N] [--backend local|ray] --out DIR`: a campaign of headless runs (wmm_control.campaign.sweep).
+[--workers N] [--backend local|ray] --out DIR`: a campaign of headless runs (wmm_control.campaign.sweep_runs).
 
 Writes DIR/results.csv (one row per run), DIR/summary.json and DIR/region.png (the violation-free region over
 the first two varied parameters, or ``--plot X,Y``), and prints the summary. Exit codes: 0 = every run ran or
@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 from wmm_control.campaign.execute import BACKENDS
-from wmm_control.campaign.sweep import SWEEP_FILES, SweepSpec, run_sweep
+from wmm_control.campaign.sweep_runs import SWEEP_FILES, SweepSpec, run_sweep
 from wmm_control.errors import ConfigError
 from wmm_control.outputs import check_out_dir
 

@@ -27,12 +27,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from wmm_control.wire.internals import internal_names
+
 OUTPUTS = ["x_R", "y_R", "arm_joint1", "arm_joint2"]
 ACTUATORS = ["wheel_right", "wheel_left", "arm_joint1", "arm_joint2"]
 JOINTS = ["wheel_right", "wheel_left", "arm_joint1", "arm_joint2"]
-INTERNAL_NAMES = [f"{s}/{o}" for s in ("y", "y_d", "e", "mu", "eps", "z") for o in OUTPUTS] + \
-    [f"{s}/{x}" for s in ("tau_cmd", "tau") for x in ACTUATORS] + ["W_norm", "V_norm", "alpha/0", "alpha/1", "ok",
-                                                                   "violated"]
+INTERNAL_NAMES = internal_names(OUTPUTS, ACTUATORS, 2)  # (without the counters: a bag from before them)
 DEPTH = int(os.environ.get("FAKE_DEPTH", "1000"))  # the contract's publisher depth (qos.RECORDED_DEPTH)
 REL = QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 

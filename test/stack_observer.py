@@ -19,8 +19,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from wmm_control import topics
 from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import JointStateReader
+from wmm_control.wire.cdr import JointStateReader
 from wmm_control.tools.stack import NodeProcess, child_environment, executable
 
 
@@ -51,11 +52,11 @@ class Observer:
         self.sim_ns = -1
         self.rows: list[tuple[int, tuple[float, ...]]] = []
         self._reader = JointStateReader()
-        self.node.create_subscription(DiagnosticArray, qos.DIAGNOSTICS, self._on_diag, 100)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, 100)
         if clock:  # (a callback per step: leave it out where the observer must keep up with every internals row)
-            self.node.create_subscription(Clock, qos.CLOCK, self._on_clock,
+            self.node.create_subscription(Clock, topics.CLOCK, self._on_clock,
                                           QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-        self.internals = self.node.create_subscription(JointState, qos.INTERNALS, self._on_internals,
+        self.internals = self.node.create_subscription(JointState, topics.INTERNALS, self._on_internals,
                                                        qos.INTERNALS_QOS, raw=True)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:

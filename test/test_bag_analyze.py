@@ -18,7 +18,7 @@ from wmm_control.bag.timeseries import LOOP_KEYS
 from wmm_control.bag.topics import STACK_TOPICS
 from wmm_control.bag.writer import BagWriter
 from wmm_control.model.description import load_description
-from wmm_control.nodes.messages import internal_names
+from wmm_control.wire import internal_names
 from wmm_control.runner import build_experiment, run, save
 from wmm_control.scenario import load_scenario
 

@@ -5,11 +5,12 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from wmm_control.bag import cdr
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.reader import read_metadata
-from wmm_control.bag.topics import STACK_TOPICS, clock_ns
+from wmm_control.bag.topics import STACK_TOPICS
 from wmm_control.bag.writer import BagWriter, SimClockStamper
+from wmm_control.wire import cdr
+from wmm_control.wire.clock import read_clock_ns
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 Time = TS.types["builtin_interfaces/msg/Time"]
@@ -101,11 +102,11 @@ def test_stamper_never_gives_time_zero_to_a_late_joiner():
     assert s3.flush() == [(None, "x")]
 
 
-def test_clock_ns_reads_cdr_in_place():
-    """The recorder's /clock decoder agrees with rosbags for little and big endian CDR."""
+def test_read_clock_ns_reads_cdr_in_place():
+    """The one /clock reader (the recorder's, the bag reader's) agrees with rosbags for little and big endian CDR."""
     for little in (True, False):
         raw = bytes(TS.serialize_cdr(Clock(Time(12, 345_678_901)), "rosgraph_msgs/msg/Clock", little_endian=little))
-        assert clock_ns(raw) == 12_345_678_901
+        assert read_clock_ns(raw) == 12_345_678_901
 
 
 @pytest.mark.parametrize("little", [True, False])

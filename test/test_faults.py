@@ -35,8 +35,9 @@ from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import JointState
 
 from wmm_control.bag.reader import read_metadata
+from wmm_control import topics
 from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import read_joint_command
+from wmm_control.wire.cdr import read_joint_command
 from wmm_control.tools.stack import NodeProcess, child_environment, executable
 
 pytestmark = pytest.mark.timeout(120)
@@ -80,9 +81,9 @@ class Observer:
         self.stamps: list[int] = []
         self.commands: list[np.ndarray] = []
         self.command_stamps: list[int] = []
-        self.node.create_subscription(DiagnosticArray, qos.DIAGNOSTICS, self._on_diag, qos.DIAGNOSTICS_QOS)
-        self.node.create_subscription(JointState, qos.JOINT_STATES, self._on_js, qos.STATE_QOS)
-        self.node.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_command, qos.COMMAND_QOS, raw=True)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, qos.DIAGNOSTICS_QOS)
+        self.node.create_subscription(JointState, topics.JOINT_STATES, self._on_js, qos.STATE_QOS)
+        self.node.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, qos.COMMAND_QOS, raw=True)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 

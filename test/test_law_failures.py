@@ -15,9 +15,10 @@ from rclpy.serialization import serialize_message
 
 from wmm_control.cli import main as wmm
 from wmm_control.metrics import compute_metrics
-from wmm_control.nodes.cdr import JointStateReader, read_joint_command
+from wmm_control.wire.cdr import JointStateReader, read_joint_command
 from wmm_control.nodes.controller_node import ControllerNode
-from wmm_control.nodes.messages import StateEncoder, reference_message
+from wmm_control.nodes.reference_msgs import reference_message
+from wmm_control.wire import StateEncoder
 from wmm_control.nodes.ros_params import to_overrides
 from wmm_control.reference import make_trajectory
 from wmm_control.runner import build_experiment, run

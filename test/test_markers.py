@@ -16,7 +16,7 @@ from wmm_control.model.description import load_description
 from wmm_control.nodes import qos
 from wmm_control.nodes.inprocess import InProcessStack
 from wmm_control.scenario import load_scenario
-from wmm_control.topics import MARKERS
+from wmm_control.topics import MARKERS, ODOM
 from wmm_sim.viz import RobotGeometry
 
 pytestmark = pytest.mark.timeout(120)
@@ -41,7 +41,7 @@ def test_markers_follow_odom(config):
     markers, odom = [], {}
     with InProcessStack(scn) as stack:
         stack.probe.create_subscription(MarkerArray, MARKERS, markers.append, 100)
-        stack.probe.create_subscription(Odometry, qos.ODOM, lambda o: odom.__setitem__(_ns(o.header.stamp), o),
+        stack.probe.create_subscription(Odometry, ODOM, lambda o: odom.__setitem__(_ns(o.header.stamp), o),
                                         qos.STATE_QOS)
         assert stack.spin_until(lambda: len(markers) >= 15, 60.0), f"{len(markers)} marker messages"
     assert len(markers[0].markers) == len(geo.names) + 2

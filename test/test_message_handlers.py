@@ -31,10 +31,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from wmm_control.nodes.cdr import read_joint_command
+from wmm_control.wire.cdr import read_joint_command
 from wmm_control.nodes.controller_node import ControllerNode
 from wmm_control.nodes.diagnostics import Counters
-from wmm_control.nodes.messages import StateDecoder, StateEncoder, joint_names, read_reference, reference_message
+from wmm_control.nodes.reference_msgs import read_reference, reference_message
+from wmm_control.wire import StateDecoder, StateEncoder, joint_names
 from wmm_control.nodes.ros_params import to_overrides
 from wmm_control.protocol import ECHO_WIDTH
 from wmm_control.reference import make_trajectory
@@ -432,7 +433,7 @@ def test_state_near_the_ppf_envelope_gives_finite_command_and_reported_violation
     assert len(cmds) == 5
     for tau in cmds:
         assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= limit)
-    from wmm_control.nodes.cdr import JointStateReader
+    from wmm_control.wire.cdr import JointStateReader
 
     reader = JointStateReader()
     for buf in node._int_pub.items:
@@ -660,7 +661,7 @@ def _content_reasons(names, effort, actuators) -> tuple[set, bool]:
 
 def _joint_command_verdict(node, buf):
     """(refusal reasons allowed, overflow, stamp [ns], tau in the robot file's order) of a joint command."""
-    from wmm_control.nodes.cdr import CdrError, StampError
+    from wmm_control.wire.cdr import CdrError, StampError
 
     actuators = list(node.plant.robot.desc.actuators)
     try:
@@ -686,7 +687,7 @@ def _joint_command_verdict(node, buf):
 
 def _array_verdict(node, buf):
     """(refusal reasons allowed, overflow, tau in the robot file's order) of a Float64MultiArray command."""
-    from wmm_control.nodes.cdr import CdrError, read_float64_array
+    from wmm_control.wire.cdr import CdrError, read_float64_array
 
     try:
         vals = np.array(read_float64_array(buf))

@@ -12,10 +12,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from wmm_control import topics
 from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import JointStateReader, read_joint_command
+from wmm_control.wire.cdr import JointStateReader, read_joint_command
 from wmm_control.nodes.controller_node import ControllerNode
-from wmm_control.nodes.messages import StateEncoder, reference_message
+from wmm_control.nodes.reference_msgs import reference_message
+from wmm_control.wire import StateEncoder
 from wmm_control.nodes.reference_node import ReferenceNode
 from wmm_control.nodes.ros_params import to_overrides
 from wmm_control.nodes.spin import make_executor
@@ -43,14 +45,14 @@ class ScriptedSim:
         self.desc = self.controller.nominal.desc
         self.encoder = StateEncoder(self.desc)
         self.q0, self.v0 = np.asarray(scn.sim["q0"]), np.zeros(self.desc.p)
-        self.js = self.node.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
-        self.odom = self.node.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
-        self.clock = self.node.create_publisher(Clock, qos.CLOCK, qos.CLOCK_QOS)
-        self.ref = self.node.create_publisher(JointTrajectory, qos.REFERENCE, qos.REFERENCE_QOS)
+        self.js = self.node.create_publisher(JointState, topics.JOINT_STATES, qos.STATE_QOS)
+        self.odom = self.node.create_publisher(Odometry, topics.ODOM, qos.STATE_QOS)
+        self.clock = self.node.create_publisher(Clock, topics.CLOCK, qos.CLOCK_QOS)
+        self.ref = self.node.create_publisher(JointTrajectory, topics.REFERENCE, qos.REFERENCE_QOS)
         self.commands, self.stamps, self.echoes, self.names = [], [], [], []
         self.seqs: dict[int, list[int]] = {}
         self._js_count = 0
-        self.node.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_command, qos.COMMAND_QOS, raw=True)
+        self.node.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, qos.COMMAND_QOS, raw=True)
         self.executor = make_executor(ctx)
         for n in (self.node, self.controller, self.reference):
             self.executor.add_node(n)
@@ -216,7 +218,7 @@ def test_realtime_internals_every_nth_tick(context):
     6, … publish their internals (each stamped with the state that tick used)."""
     sim = ScriptedSim(context, ["controller.mode=realtime", "controller.internals_every=3"])
     reader, internals = JointStateReader(), []
-    sim.node.create_subscription(JointState, qos.INTERNALS, lambda buf: internals.append(reader.read(buf)[0]),
+    sim.node.create_subscription(JointState, topics.INTERNALS, lambda buf: internals.append(reader.read(buf)[0]),
                                  qos.INTERNALS_QOS, raw=True)
     try:
         for k in range(10):  # one state per millisecond of sim time, as the sim publishes them

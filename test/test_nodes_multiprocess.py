@@ -19,8 +19,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from wmm_control import topics
 from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import JointStateReader, read_joint_command
+from wmm_control.wire.cdr import JointStateReader, read_joint_command
 from wmm_control.nodes.spin import make_executor
 from wmm_control.runner import build_experiment, run
 from wmm_control.scenario import load_scenario
@@ -64,10 +65,10 @@ class Probe:
             t_ns, frame_id, names, effort = read_joint_command(buf)
             self.commands.append((t_ns, frame_id, names, effort.copy()))
 
-        self.subs = [self.node.create_subscription(JointState, qos.INTERNALS, on_internals, 100000, raw=True),
-                     self.node.create_subscription(JointState, qos.JOINT_COMMANDS, on_command, 100000, raw=True)]
-        for topic, typ, q in ((qos.JOINT_STATES, JointState, 100000), (qos.ODOM, Odometry, 100000),
-                              (qos.REFERENCE, JointTrajectory, qos.REFERENCE_QOS)):
+        self.subs = [self.node.create_subscription(JointState, topics.INTERNALS, on_internals, 100000, raw=True),
+                     self.node.create_subscription(JointState, topics.JOINT_COMMANDS, on_command, 100000, raw=True)]
+        for topic, typ, q in ((topics.JOINT_STATES, JointState, 100000), (topics.ODOM, Odometry, 100000),
+                              (topics.REFERENCE, JointTrajectory, qos.REFERENCE_QOS)):
             self.subs.append(self.node.create_subscription(typ, topic, lambda b: None, q, raw=True))
         self.clock_sub = None
         self.executor = make_executor(self.context)
@@ -77,7 +78,7 @@ class Probe:
         end = time.monotonic() + timeout
         while not done() and time.monotonic() < end:
             if self.clock_sub is None and all(s.get_publisher_count() for s in self.subs):
-                self.clock_sub = self.node.create_subscription(Clock, qos.CLOCK, lambda b: None, qos.CLOCK_QOS,
+                self.clock_sub = self.node.create_subscription(Clock, topics.CLOCK, lambda b: None, qos.CLOCK_QOS,
                                                                raw=True)
             self.executor.spin_once(timeout_sec=0.05)
         return done()

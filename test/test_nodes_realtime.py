@@ -13,6 +13,7 @@ from rclpy.context import Context
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from wmm_control import topics
 from wmm_control.nodes import qos
 from wmm_control.nodes.inprocess import InProcessStack
 from wmm_control.nodes.ros_params import to_overrides
@@ -72,12 +73,12 @@ def test_watchdog_zeroes_effort_when_commands_stop(kind):
         joints = list(desc.actuator_joints)
         states = []  # (stamp [ns], /joint_states sequence number) of each state received
         if kind == "array":
-            pub = test.create_publisher(Float64MultiArray, qos.COMMANDS, qos.COMMAND_QOS)
+            pub = test.create_publisher(Float64MultiArray, topics.COMMANDS, qos.COMMAND_QOS)
             msg = Float64MultiArray(data=COMMAND)
             msg.layout.dim = [MultiArrayDimension(label="actuators", size=4, stride=4)]
             send = lambda: pub.publish(msg)  # noqa: E731
         else:
-            pub = test.create_publisher(JointState, qos.JOINT_COMMANDS, qos.COMMAND_QOS)
+            pub = test.create_publisher(JointState, topics.JOINT_COMMANDS, qos.COMMAND_QOS)
 
             def send():
                 if states:  # answers the newest state (the first one: t = 0, which starts the run)
@@ -92,9 +93,9 @@ def test_watchdog_zeroes_effort_when_commands_stop(kind):
             efforts.append([m.effort[i] for i in index])
             states.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, info["publication_sequence_number"]))
 
-        test.create_subscription(JointState, qos.JOINT_STATES, on_js, 1000)
-        test.create_subscription(Odometry, qos.ODOM, lambda m: None, 1000)  # a controller reads both halves
-        test.create_subscription(DiagnosticArray, qos.DIAGNOSTICS, diags.append, 100)
+        test.create_subscription(JointState, topics.JOINT_STATES, on_js, 1000)
+        test.create_subscription(Odometry, topics.ODOM, lambda m: None, 1000)  # a controller reads both halves
+        test.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, 100)
         executor = make_executor(ctx)
         for n in nodes:
             executor.add_node(n)

@@ -14,8 +14,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from wmm_control.nodes.messages import JointCommandDecoder, JointCommandEncoder
-from wmm_control.protocol import ECHO_WIDTH, Partner, PendingState, Reason, echo_of, log_due, read_clock_ns, stamp_ok
+from wmm_control.wire import JointCommandDecoder, JointCommandEncoder
+from wmm_control.protocol import ECHO_WIDTH, Partner, PendingState, Reason, echo_of, log_due, stamp_ok
+from wmm_control.wire.clock import read_clock_ns
 
 ACTUATORS = ["wheel_right", "wheel_left", "arm_joint1", "arm_joint2"]
 

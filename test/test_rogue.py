@@ -28,6 +28,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from stack_observer import Observer
+from wmm_control import topics
 from wmm_control.nodes import qos
 
 pytestmark = pytest.mark.timeout(300)
@@ -45,8 +46,8 @@ class Rogue(Observer):
         n = self.node
         self.state = None  # stamp of the newest /joint_states
         self.frame_id = "0" * 20  # header.frame_id of the controller's newest command
-        n.create_subscription(JointState, qos.JOINT_STATES, self._on_state, qos.STATE_QOS)
-        n.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_command, qos.COMMAND_QOS)
+        n.create_subscription(JointState, topics.JOINT_STATES, self._on_state, qos.STATE_QOS)
+        n.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, qos.COMMAND_QOS)
         self.sent = {"sim": 0, "controller": 0, "reference": 0}
 
     def _on_state(self, msg: JointState) -> None:
@@ -65,11 +66,11 @@ class Rogue(Observer):
         would rightly refuse to start), and matched to their readers before anything is sent."""
         n = self.node
         # KEEP_ALL: a KEEP_LAST writer drops its own unacknowledged samples in a burst; these must all arrive
-        self.jcmd = n.create_publisher(JointState, qos.JOINT_COMMANDS, qos.COMMAND_READER_QOS)
-        self.array = n.create_publisher(Float64MultiArray, qos.COMMANDS, qos.COMMAND_QOS)
-        self.js = n.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
-        self.odom = n.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
-        self.clock = n.create_publisher(type_of_clock(), qos.CLOCK, qos.CLOCK_QOS)
+        self.jcmd = n.create_publisher(JointState, topics.JOINT_COMMANDS, qos.COMMAND_READER_QOS)
+        self.array = n.create_publisher(Float64MultiArray, topics.COMMANDS, qos.COMMAND_QOS)
+        self.js = n.create_publisher(JointState, topics.JOINT_STATES, qos.STATE_QOS)
+        self.odom = n.create_publisher(Odometry, topics.ODOM, qos.STATE_QOS)
+        self.clock = n.create_publisher(type_of_clock(), topics.CLOCK, qos.CLOCK_QOS)
         readers = {self.jcmd: 1, self.array: 1, self.js: 2, self.odom: 2, self.clock: 2}  # sim; controller, recorder;
         assert self.spin_until(lambda: all(p.get_subscription_count() >= k for p, k in readers.items()), 30.0)
         self.spin_for(0.3)  # (the reference node and the recorder read /clock)

@@ -11,9 +11,9 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
-from wmm_control.nodes.messages import JointCommandEncoder, StateDecoder
+from wmm_control.wire import JointCommandEncoder, StateDecoder
 from wmm_control.nodes.ros_params import to_overrides
-from wmm_control.protocol import read_clock_ns
+from wmm_control.wire.clock import read_clock_ns
 from wmm_control.scenario import load_scenario
 
 pytestmark = pytest.mark.timeout(120)

@@ -24,7 +24,7 @@ from std_msgs.msg import Int64
 from std_srvs.srv import Trigger
 
 from wmm_control.nodes import qos
-from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock, clock_ns
+from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, drain
 
 pytestmark = pytest.mark.timeout(60)
@@ -146,11 +146,6 @@ def test_drain_takes_what_is_pending_without_waiting(context):
 def _clock_bytes(t_ns: int) -> bytes:
     sec, nsec = divmod(t_ns, 1_000_000_000)
     return serialize_message(ClockMsg(clock=TimeMsg(sec=sec, nanosec=nsec)))
-
-
-def test_clock_ns_reads_serialized_clock():
-    for t in (0, 1, 999_999_999, 1_000_000_000, 123_456_789_012):
-        assert clock_ns(_clock_bytes(t)) == t
 
 
 def test_sim_time_timer_ticks_once_per_period(context):

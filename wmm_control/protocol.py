@@ -2,9 +2,10 @@
 
 Every node applies the same rules (docs/protocol.md is the contract in prose):
 
-- **Stamps and clocks** (:func:`stamp_ok`, :func:`read_clock_ns`): a ``builtin_interfaces/Time`` is valid
-  when ``sec >= 0`` and ``0 <= nanosec < 1e9``; a serialized ``rosgraph_msgs/Clock`` must be exactly one
-  such stamp (12 bytes with the CDR header). Anything else is refused with a :class:`Reason`, never raised.
+- **Stamps and clocks** (:func:`stamp_ok`; read on the wire by :func:`wmm_control.wire.clock.read_clock_ns`): a
+  ``builtin_interfaces/Time`` is valid when ``sec >= 0`` and ``0 <= nanosec < 1e9``; a serialized
+  ``rosgraph_msgs/Clock`` must be exactly one such stamp (12 bytes with the CDR header). Anything else is
+  refused with a :class:`Reason`, never raised.
 - **One partner per stream** (:class:`Partner`): rclpy 7.1.6's message info has no publisher GID, but every
   DDS writer numbers its samples 1, 2, 3, … on its own (``publication_sequence_number``). A node pairs with
   the writer of the first message it accepts on a stream and from then on accepts only messages that
@@ -37,11 +38,10 @@ Every node applies the same rules (docs/protocol.md is the contract in prose):
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass, field
 from enum import Enum
 
-__all__ = ["Reason", "NS", "stamp_ok", "read_clock_ns", "Partner", "PendingState", "log_due", "echo_of",
+__all__ = ["Reason", "NS", "stamp_ok", "Partner", "PendingState", "log_due", "echo_of",
            "ECHO_WIDTH", "START_SETTLE_S", "END_ACK_TIMEOUT_S", "EndOfRun", "END_OF_RUN_STATUS", "SeqTracks"]
 
 NS = 1_000_000_000
@@ -93,24 +93,6 @@ class Reason(str, Enum):
 def stamp_ok(sec: int, nanosec: int) -> bool:
     """A builtin_interfaces/Time that is a sim time: sec >= 0 and 0 <= nanosec < 1e9."""
     return sec >= 0 and 0 <= nanosec < NS
-
-
-_CLOCK_LE = struct.Struct("<iI")
-_CLOCK_BE = struct.Struct(">iI")
-
-
-def read_clock_ns(buf) -> int | Reason:
-    """Sim time [ns] of a serialized rosgraph_msgs/Clock, or the Reason it is refused (never raises).
-
-    CDR: a 4-byte encapsulation header (0x00 0x00 big / 0x00 0x01 little endian), int32 sec, uint32 nanosec;
-    serializers may pad the payload to a multiple of 4 (it is 12 bytes either way).
-    """
-    if len(buf) != 12 or buf[0] != 0 or buf[1] not in (0, 1):
-        return Reason.CLOCK_MALFORMED
-    sec, nsec = (_CLOCK_LE if buf[1] == 1 else _CLOCK_BE).unpack_from(buf, 4)
-    if not stamp_ok(sec, nsec):
-        return Reason.CLOCK_BAD_STAMP
-    return sec * NS + nsec
 
 
 def log_due(count: int) -> bool:

@@ -1,11 +1,14 @@
-"""Topic names of the stack and the publishers' history depth (ROS-free: used by the nodes and by the bag tools).
+"""The one module of the stack's topic names, and the publishers' history depth (ROS-free: nodes and bag tools).
 
 Every topic the stack owns is **relative** (ROS naming): it resolves in the node's namespace, so
 ``-r __ns:=/robot1`` moves a whole stack (``/robot1/joint_states`` …) and two robots share a domain without
 cross-talk. In the root namespace the names are what they always were (``/joint_states`` …). ``/clock`` stays
 global, as in ROS; two stacks with their own sim time on one domain remap it per stack
-(``-r /clock:=/robot1/clock``, what ``wmm demo --namespace`` does). :func:`canonical` gives the root-namespace
-name (the bag tools' keys).
+(``-r /clock:=/robot1/clock``, what ``wmm demo --namespace`` does).
+
+Two forms, kept apart by name: ``JOINT_STATES`` … are what the nodes create (relative); ``JOINT_STATES_ABS`` …
+are the root-namespace (absolute, canonical) names the bag tools and graph checks key on (:func:`canonical`;
+a bag of a namespaced stack is mapped back to them by the reader).
 
 ``RECORDED_DEPTH``: the lockstep loop waits for the controller but not for the recorder, and a reliable writer
 keeps only ``depth`` unacknowledged samples, so the recorded streams are published KEEP_LAST 1000
@@ -13,7 +16,9 @@ keeps only ``depth`` unacknowledged samples, so the recorded streams are publish
 """
 
 __all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
-           "MARKERS", "RECORDED_DEPTH", "publish_every", "canonical"]
+           "MARKERS", "CLOCK_ABS", "JOINT_STATES_ABS", "ODOM_ABS", "REFERENCE_ABS", "COMMANDS_ABS", "JOINT_COMMANDS_ABS",
+           "INTERNALS_ABS", "DIAGNOSTICS_ABS", "MARKERS_ABS", "SIM_STREAMS", "STACK_STREAMS", "RECORDED_DEPTH",
+           "publish_every", "canonical"]
 
 CLOCK = "/clock"
 JOINT_STATES = "joint_states"
@@ -26,6 +31,10 @@ DIAGNOSTICS = "diagnostics"  # relative too: each stack's own (remap to /diagnos
 MARKERS = "wmm_sim/markers"  # visualization_msgs/MarkerArray: the robot, its reference path, the end-effector trail
 RECORDED_DEPTH = 1000
 
+#: The streams the sim publishes, and every stream of the closed loop (what a recorder must see): node names.
+SIM_STREAMS = (CLOCK, JOINT_STATES, ODOM)
+STACK_STREAMS = (CLOCK, JOINT_STATES, ODOM, REFERENCE, JOINT_COMMANDS, INTERNALS)
+
 
 def publish_every(dt: float, publish_rate_hz: float) -> int:
     """Steps per published state of the realtime sim (``publish_rate_hz`` 0: every step): the sim publishes the
@@ -36,3 +45,15 @@ def publish_every(dt: float, publish_rate_hz: float) -> int:
 def canonical(name: str) -> str:
     """The root-namespace (absolute) form of a topic name: ``joint_states`` → ``/joint_states``."""
     return name if name.startswith("/") else "/" + name
+
+
+# The root-namespace (absolute) names: the bag tools' keys.
+CLOCK_ABS = canonical(CLOCK)  # global already: the same name
+JOINT_STATES_ABS = canonical(JOINT_STATES)
+ODOM_ABS = canonical(ODOM)
+REFERENCE_ABS = canonical(REFERENCE)
+COMMANDS_ABS = canonical(COMMANDS)
+JOINT_COMMANDS_ABS = canonical(JOINT_COMMANDS)
+INTERNALS_ABS = canonical(INTERNALS)
+DIAGNOSTICS_ABS = canonical(DIAGNOSTICS)
+MARKERS_ABS = canonical(MARKERS)

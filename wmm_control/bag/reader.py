@@ -46,15 +46,18 @@ import yaml
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 
-from wmm_control.bag import cdr
 from wmm_control.bag.errors import BagError
-from wmm_control.bag.timeseries import Streams, build_timeseries, suffixes
-from wmm_control.bag.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM,
-                                    valid_clock_ns)
+from wmm_control.bag.timeseries import Streams, build_timeseries
 from wmm_control.bag.writer import jazzy_typestore
 from wmm_control.errors import WmmError, one_line
 from wmm_control.params import SCHEMAS
+from wmm_control.protocol import Reason
 from wmm_control.scenario import Scenario, flatten, load_scenario, nest
+from wmm_control.topics import (CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS,
+                                JOINT_STATES_ABS, ODOM_ABS)
+from wmm_control.wire import cdr
+from wmm_control.wire.clock import read_clock_ns
+from wmm_control.wire.internals import suffixes
 
 try:  # the zstd module rosbags decompresses MCAP chunks with
     from compression import zstd
@@ -213,9 +216,9 @@ def _read_streams(reader: Reader, scn: Scenario) -> Streams:
     st = Streams()
     _read_internals(reader, st)
     _read_states(reader, st)
-    for _, _, raw in _messages(reader, CLOCK):
-        t_ns = valid_clock_ns(raw)
-        if t_ns is not None and (st.clock_last_ns is None or t_ns > st.clock_last_ns):
+    for _, _, raw in _messages(reader, CLOCK_ABS):
+        t_ns = read_clock_ns(raw)
+        if not isinstance(t_ns, Reason) and (st.clock_last_ns is None or t_ns > st.clock_last_ns):
             st.clock_last_ns = t_ns
     _read_commands(reader, st, scn)
     return st
@@ -224,14 +227,14 @@ def _read_streams(reader: Reader, scn: Scenario) -> Streams:
 def _read_internals(reader: Reader, st: Streams) -> None:
     cache = cdr.JointStateNames()
     stamps, rows, names = [], [], None
-    for _, _, raw in _messages(reader, INTERNALS):
+    for _, _, raw in _messages(reader, INTERNALS_ABS):
         t_ns, nm, pos, _, _ = cdr.joint_state(raw, cache)
         if names is None:
             names = nm
         elif nm != names:
-            raise BagError(f"{INTERNALS}: the signal names changed during the run ({len(names)} → {len(nm)})")
+            raise BagError(f"{INTERNALS_ABS}: the signal names changed during the run ({len(names)} → {len(nm)})")
         if len(pos) != len(nm):
-            raise BagError(f"{INTERNALS}: expected one value per name ({len(nm)}), got {len(pos)}")
+            raise BagError(f"{INTERNALS_ABS}: expected one value per name ({len(nm)}), got {len(pos)}")
         stamps.append(t_ns)
         rows.append(pos)
     order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
@@ -242,14 +245,14 @@ def _read_internals(reader: Reader, st: Streams) -> None:
 
 def _read_states(reader: Reader, st: Streams) -> None:
     cache = cdr.JointStateNames()
-    for _, _, raw in _messages(reader, JOINT_STATES):
+    for _, _, raw in _messages(reader, JOINT_STATES_ABS):
         t_ns, nm, pos, vel, eff = cdr.joint_state(raw, cache)
         old = st.js.get(t_ns)
         if old is not None and (old[0] != nm or not np.array_equal(old[1], pos)):
             st.js_conflicts += 1  # not a re-offer (the same state again): the sim was reset
         st.js_names = list(nm)
         st.js[t_ns] = (nm, pos.copy(), vel.copy(), eff.copy())
-    for _, _, raw in _messages(reader, ODOM):
+    for _, _, raw in _messages(reader, ODOM_ABS):
         t_ns, pose, twist = cdr.odometry(raw)
         st.odom[t_ns] = (pose.copy(), twist.copy())
 
@@ -261,7 +264,7 @@ def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
     index = {a: i for i, a in enumerate(actuators)}
     cache = cdr.JointStateNames()
     stamps, taus, refused = [], [], 0
-    for _, _, raw in _messages(reader, JOINT_COMMANDS):
+    for _, _, raw in _messages(reader, JOINT_COMMANDS_ABS):
         t_ns, nm, _, _, eff = cdr.joint_state(raw, cache)
         if sorted(nm) != sorted(actuators) or len(eff) != len(nm) or not np.all(np.isfinite(eff)):
             refused += 1
@@ -270,12 +273,12 @@ def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
         tau[[index[a] for a in nm]] = eff
         stamps.append(t_ns)
         taus.append(tau)
-    topic = JOINT_COMMANDS
+    topic = JOINT_COMMANDS_ABS
     if not stamps and not refused:
-        topic = COMMANDS
+        topic = COMMANDS_ABS
         order = _array_order(scn, actuators)
         ts = jazzy_typestore()
-        for conn, t_ns, raw in _messages(reader, COMMANDS):
+        for conn, t_ns, raw in _messages(reader, COMMANDS_ABS):
             data = np.asarray(ts.deserialize_cdr(raw, conn.msgtype).data, dtype=float)
             if order is None or len(data) != len(order) or not np.all(np.isfinite(data)):
                 refused += 1
@@ -307,7 +310,7 @@ def _array_order(scn: Scenario, actuators: list[str]) -> np.ndarray | None:
 def _read_extra_metrics(reader: Reader) -> dict:
     extra: dict = {}
     ts = jazzy_typestore()
-    for conn, _, raw in _messages(reader, DIAGNOSTICS):
+    for conn, _, raw in _messages(reader, DIAGNOSTICS_ABS):
         msg = ts.deserialize_cdr(raw, conn.msgtype)
         for status in msg.status:
             if status.name == EXTRA_METRICS_STATUS:

@@ -56,15 +56,15 @@ from rclpy.task import Future
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_from_rclpy, subscription_qos
-from wmm_control.bag.topics import (CLOCK, DEFAULT_TOPICS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, READY_TOPICS,
-                                    REFERENCE, STACK_TOPICS, node_topic, valid_clock_ns, valid_header_stamp_ns)
+from wmm_control.bag.topics import DEFAULT_TOPICS, READY_TOPICS, STACK_TOPICS, node_topic
 from wmm_control.bag.writer import BagWriter, SimClockStamper
 from wmm_control.config_loader import preflight, read_text
 from wmm_control.errors import ConfigError
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
-from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, SeqTracks
-from wmm_control.topics import canonical
+from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, Reason, SeqTracks
+from wmm_control.topics import CLOCK_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS, REFERENCE_ABS, canonical
+from wmm_control.wire.clock import read_clock_ns, read_header_stamp_ns
 from wmm_control.scenario import nest
 
 __all__ = ["RecorderNode", "RECORDER_PARAMS", "main", "bag_name"]
@@ -106,7 +106,7 @@ PARTNER_WINDOW = 10_000  # sequence numbers: a gap up to this is a loss of the p
 PARTNER_TIMEOUT_S = 2.0  # [s, wall] a writer silent this long is given up (a restarted node pairs anew)
 END_MAX_S = 120.0  # [s, wall] after an announcement, the longest wait for the missing messages (even with progress)
 PENDING_MAX = 200_000  # messages waiting for their /clock at most (more: dropped, counted)
-_ANSWERS = (JOINT_COMMANDS, INTERNALS)  # lockstep: the last state's answer and law tick must be in the bag
+_ANSWERS = (JOINT_COMMANDS_ABS, INTERNALS_ABS)  # lockstep: the last state's answer and law tick must be in the bag
 
 
 def bag_name(scenario: str, when: datetime.datetime | None = None) -> str:
@@ -194,7 +194,7 @@ class RecorderNode(Node):
         self.finish_reason = ""
         self._t_start = time.monotonic()
         self._clock_seen_publisher = False
-        for topic in sorted(self._record - {CLOCK}):
+        for topic in sorted(self._record - {CLOCK_ABS}):
             if topic in DEFAULT_TOPICS:
                 self._subscribe(topic, DEFAULT_TOPICS[topic].msgtype)
         self._ready_topics = [t for t in READY_TOPICS if t in self._subs]
@@ -240,7 +240,7 @@ class RecorderNode(Node):
         offered = [qos_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(name)]
         spec = DEFAULT_TOPICS.get(topic)
         qos = subscription_qos(offered if spec is None else [], depth=self.p["queue_depth"],
-                               transient_local=topic == REFERENCE)  # no /clock history: the bag starts now
+                               transient_local=topic == REFERENCE_ABS)  # no /clock history: the bag starts now
         self._types[topic] = msgtype
         if self.bag.has_header(msgtype):
             self._stamped.add(topic)
@@ -289,24 +289,24 @@ class RecorderNode(Node):
         self.received += 1
         if not self._track(topic, info):
             return
-        if topic == CLOCK:
-            t = valid_clock_ns(data)
-            if t is None:
-                self._refuse(topic, "clock_malformed")
+        if topic == CLOCK_ABS:
+            t = read_clock_ns(data)
+            if isinstance(t, Reason):
+                self._refuse(topic, "clock_malformed")  # (either refusal: the recorder counts one key)
                 return
             resolved = self.stamper.clock(src, t)
-            if CLOCK in self._record:
-                self.bag.write(self._connection(CLOCK), t, data)
+            if CLOCK_ABS in self._record:
+                self.bag.write(self._connection(CLOCK_ABS), t, data)
         else:
             stamp = None
             if topic in self._stamped:
-                stamp = valid_header_stamp_ns(data)
+                stamp = read_header_stamp_ns(data)
                 if stamp is None:
                     self._refuse(topic, "bad_stamp")
                     return
             if stamp is not None and topic in _ANSWERS and stamp > self._answered_ns.get(topic, -1):
                 self._answered_ns[topic] = stamp
-            if topic == DIAGNOSTICS and END_OF_RUN_STATUS.encode() in data:
+            if topic == DIAGNOSTICS_ABS and END_OF_RUN_STATUS.encode() in data:
                 self._on_end_of_run(data)
             if self.stamper.pending >= PENDING_MAX:
                 self._drop(topic)
@@ -380,7 +380,7 @@ class RecorderNode(Node):
     # -- housekeeping (10 Hz wall timer) --------------------------------------------------------------
     def _tick(self) -> None:
         now = time.monotonic()
-        if CLOCK not in self._subs:
+        if CLOCK_ABS not in self._subs:
             matched = all(self._subs[t].get_publisher_count() > 0 for t in self._ready_topics)
             timeout = self.p["ready_timeout"] > 0 and now - self._t_start > self.p["ready_timeout"]
             if matched or timeout:
@@ -388,11 +388,11 @@ class RecorderNode(Node):
                     missing = [t for t in self._ready_topics if self._subs[t].get_publisher_count() == 0]
                     self.get_logger().warn(f"no publisher on {', '.join(missing)} after {self.p['ready_timeout']} s: "
                                            "subscribing to /clock anyway")
-                self._subscribe(CLOCK, STACK_TOPICS[CLOCK].msgtype)
+                self._subscribe(CLOCK_ABS, STACK_TOPICS[CLOCK_ABS].msgtype)
                 if matched:
                     self.get_logger().info("ready: matched on every stream, subscribed to /clock")
         else:
-            pubs = self._subs[CLOCK].get_publisher_count()
+            pubs = self._subs[CLOCK_ABS].get_publisher_count()
             self._clock_seen_publisher |= pubs > 0
             if self.p["stop_on_sim_exit"]:
                 if self.end is not None:
@@ -404,13 +404,13 @@ class RecorderNode(Node):
         if self.stamper.pending:
             self._write(self.stamper.flush(before_src_ns=time.time_ns() - 500_000_000))
         self._fetch_params()
-        waiting = self._record - set(self._subs) - {CLOCK}  # requested topics of types not known up front
+        waiting = self._record - set(self._subs) - {CLOCK_ABS}  # requested topics of types not known up front
         if (self._include is not None or waiting) and now - self._last_discovery > 1.0:
             self._last_discovery = now
             known = set(self._fqn.values())
             for topic, types in self.get_topic_names_and_types():
                 wanted = topic in waiting or (self._include is not None and self._include.fullmatch(topic))
-                if (wanted and topic not in self._subs and topic not in known and topic != CLOCK
+                if (wanted and topic not in self._subs and topic not in known and topic != CLOCK_ABS
                         and not self._excluded(topic) and types):
                     try:
                         self._subscribe(topic, types[0])

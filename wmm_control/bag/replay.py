@@ -13,7 +13,6 @@ acknowledgements before the process ends.
 
 from __future__ import annotations
 
-import struct
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -28,8 +27,10 @@ from rosbags.rosbag2.errors import ReaderError
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_to_rclpy
-from wmm_control.bag.topics import CLOCK, DEFAULT_TOPICS
+from wmm_control.bag.topics import DEFAULT_TOPICS
 from wmm_control.protocol import END_ACK_TIMEOUT_S, START_SETTLE_S
+from wmm_control.topics import CLOCK_ABS
+from wmm_control.wire.clock import ClockWriter
 
 __all__ = ["Player", "ReplayStats", "replay_depth", "REPLAY_MAX_DEPTH", "LATENESS_WINDOW"]
 
@@ -109,7 +110,7 @@ class Player:
                 raise BagError(f"{bag}: no topic {', '.join(unknown)} in the bag (it has {', '.join(sorted(known))})")
             conns = [c for c in conns if c.topic in topics]
         if clock:
-            conns = [c for c in conns if c.topic != CLOCK]
+            conns = [c for c in conns if c.topic != CLOCK_ABS]
         self.connections = conns
         self.publishers = {}
         for c in conns:
@@ -123,7 +124,7 @@ class Player:
         if clock:
             from rosgraph_msgs.msg import Clock
 
-            self._clock_pub = node.create_publisher(Clock, CLOCK, replay_depth(self._reader.message_count))
+            self._clock_pub = node.create_publisher(Clock, CLOCK_ABS, replay_depth(self._reader.message_count))
 
     def _by_topic(self) -> dict[str, list]:
         """Every publisher of this replay by topic (/clock with ``clock``)."""
@@ -131,7 +132,7 @@ class Player:
         for topic, pub in self.publishers.values():
             pubs.setdefault(topic, []).append(pub)
         if self._clock_pub is not None:
-            pubs.setdefault(CLOCK, []).append(self._clock_pub)
+            pubs.setdefault(CLOCK_ABS, []).append(self._clock_pub)
         return pubs
 
     @property
@@ -187,7 +188,7 @@ class Player:
         """Publish the bag (again and again with ``loop``) until done or ``stop()`` is true (checked before
         every message and at least every :data:`SLEEP_SLICE_S` while waiting for the next one)."""
         stats = ReplayStats(rate=self.rate, published={t: 0 for t, _ in self.publishers.values()})
-        clock_buf = bytearray(b"\x00\x01\x00\x00" + bytes(8))
+        clock = ClockWriter()
         wall0 = time.perf_counter()
         last_clock = None
         offset = 0.0  # wall seconds of the passes already played (loop)
@@ -202,8 +203,7 @@ class Player:
                 if stop():
                     break
                 if self._clock_pub is not None and t_ns != last_clock:
-                    struct.pack_into("<iI", clock_buf, 4, *divmod(t_ns, 1_000_000_000))
-                    self._clock_pub.publish(bytes(clock_buf))
+                    self._clock_pub.publish(clock.encode(t_ns))
                     last_clock = t_ns
                 topic, pub = self.publishers[conn.id]
                 pub.publish(bytes(data))

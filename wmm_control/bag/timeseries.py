@@ -13,15 +13,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wmm_control.bag.alignment import align, row_period_ns
-from wmm_control.topics import publish_every
 from wmm_control.bag.errors import BagError
-from wmm_control.bag.topics import INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM
+from wmm_control.topics import INTERNALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, publish_every
 from wmm_control.errors import WmmError
+from wmm_control.wire.internals import TRACKING_SIGNALS, required_names, suffixes
+from wmm_control.wire.state import StateMap, continuous_heading, yaw
 
-__all__ = ["Streams", "build_timeseries", "suffixes", "TRACKING_SIGNALS", "LOOP_KEYS"]
+__all__ = ["Streams", "build_timeseries", "LOOP_KEYS"]
 
 NS = 1_000_000_000
-TRACKING_SIGNALS = ("y", "y_d", "e", "mu", "eps", "z")  # internals "<signal>/<output>"
 #: The metrics keys a bag adds to the schema of `wmm run` (what the loop did, over the states of the run):
 #: state_count — distinct /joint_states stamps (t < duration); command_count — commands the sim could take
 #: (the actuators' names, finite efforts); law_ticks — internals messages (one per law tick);
@@ -46,24 +46,17 @@ class Streams:
     odom: dict = field(default_factory=dict)  # stamp [ns] → (pose [x y z qx qy qz qw], twist [6]) of /odom
     cmd_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # command stamps [ns]
     cmd_tau: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # τ per command, internals' actuator order
-    cmd_topic: str = JOINT_COMMANDS
+    cmd_topic: str = JOINT_COMMANDS_ABS
     cmd_refused: int = 0  # commands the sim refuses (names, length, non-finite): ignored
     clock_last_ns: int | None = None  # the latest valid /clock [ns]
 
 
-def suffixes(names: list[str], prefix: str) -> list[str]:
-    """["y/x_R", "y/y_R", "e/x_R"], "y/" → ["x_R", "y_R"] (message order)."""
-    return [n[len(prefix):] for n in names if n.startswith(prefix)]
-
-
 def _columns(names: list[str], outputs: list[str], actuators: list[str]) -> dict[str, int]:
     col = {n: i for i, n in enumerate(names)}
-    need = [f"{s}/{o}" for s in TRACKING_SIGNALS for o in outputs] + \
-        [f"{s}/{a}" for s in ("tau_cmd", "tau") for a in actuators] + ["W_norm", "V_norm"]
-    missing = [n for n in need if n not in col]
+    missing = [n for n in required_names(outputs, actuators) if n not in col]
     if not outputs or not actuators or missing:
-        raise BagError(f"{INTERNALS}: expected the signals y/<output> … tau/<actuator>, W_norm, V_norm of the ROS "
-                       f"interface contract; missing {', '.join(missing[:4]) or 'y/…, tau/…'} "
+        raise BagError(f"{INTERNALS_ABS}: expected the signals y/<output> … tau/<actuator>, W_norm, V_norm of the "
+                       f"ROS interface contract; missing {', '.join(missing[:4]) or 'y/…, tau/…'} "
                        f"(got {len(names)} names: {', '.join(names[:4])}…)")
     return col
 
@@ -87,9 +80,9 @@ def build_timeseries(run, st: Streams) -> None:
     sim_time_ns = max(reached) + dt_ns if reached else 0
     where = f"the sim reached {sim_time_ns / NS:.3f} s of {sim['duration']:g} s"
     if not len(state_ns):
-        raise BagError(f"{run.path}: no {JOINT_STATES} message in the run ({where}): nothing to analyse")
+        raise BagError(f"{run.path}: no {JOINT_STATES_ABS} message in the run ({where}): nothing to analyse")
     if not len(tick_ns):
-        raise BagError(f"{run.path}: no law tick ({INTERNALS} is empty; {where}): nothing to analyse (was the "
+        raise BagError(f"{run.path}: no law tick ({INTERNALS_ABS} is empty; {where}): nothing to analyse (was the "
                        "controller running, or the run locked out at its start?)")
     names = st.tick_names
     outputs, actuators = suffixes(names, "y/"), suffixes(names, "tau/")
@@ -112,17 +105,17 @@ def build_timeseries(run, st: Streams) -> None:
     _loop_notes(run, st, al, state_ns, tick_ns)
     failures = float(tick_vals[-1, col["law_failures"]]) if "law_failures" in col else 0.0  # the controller's count
     if math.isfinite(failures) and failures > 0:  # (bags recorded before the counter do not carry it)
-        run.notes.append(f"{INTERNALS}: the controller counted {failures:.0f} law failures (ticks with a non-finite "
+        run.notes.append(f"{INTERNALS_ABS}: the controller counted {failures:.0f} law failures (ticks with a non-finite "
                          "τ_cmd, answered with zero effort) by its last tick of the run")
 
     rows = al.tick >= 0  # from the state of the first law tick on
     row_ns, tick, held, command = state_ns[rows], al.tick[rows], al.held[rows], al.command[rows]
     period_ns, on_grid, from_params = row_period_ns(state_ns, dt_ns, every)
     if not from_params:
-        run.notes.append(f"{JOINT_STATES}: the states are not on the parameters' grid (dt = {dt:g} s, every "
+        run.notes.append(f"{JOINT_STATES_ABS}: the states are not on the parameters' grid (dt = {dt:g} s, every "
                          f"{every}): t from the stamps, row period = the median interval {period_ns / NS:g} s"
                          if not on_grid else
-                         f"{JOINT_STATES}: the median state interval {period_ns / NS:g} s is not the parameters' "
+                         f"{JOINT_STATES_ABS}: the median state interval {period_ns / NS:g} s is not the parameters' "
                          f"{every * dt:g} s: it is the row period")
     run.dt_s = dt * every if from_params else period_ns / NS
     slots = int((row_ns[-1] - row_ns[0]) // period_ns) + 1 if period_ns > 0 else 1
@@ -150,18 +143,18 @@ def build_timeseries(run, st: Streams) -> None:
 def _loop_notes(run, st: Streams, al, state_ns: np.ndarray, tick_ns: np.ndarray) -> None:
     n = len(state_ns)
     if st.js_conflicts:
-        run.notes.append(f"{JOINT_STATES}: {st.js_conflicts} stamps carry two different states (the sim was reset?): "
+        run.notes.append(f"{JOINT_STATES_ABS}: {st.js_conflicts} stamps carry two different states (the sim was reset?): "
                          "the last one recorded is used")
     before = int(np.sum(al.tick < 0))
     if before:
-        run.notes.append(f"{JOINT_STATES}: {before} of {n} states before the first law tick: not in the time series")
+        run.notes.append(f"{JOINT_STATES_ABS}: {before} of {n} states before the first law tick: not in the time series")
     held = int(np.sum(al.held))
     if held:
-        run.notes.append(f"{INTERNALS}: the law did not run on {held} of {n} states: their tracking signals are "
+        run.notes.append(f"{INTERNALS_ABS}: the law did not run on {held} of {n} states: their tracking signals are "
                          "held from the tick before")
     off = int(np.sum(~np.isin(tick_ns, state_ns)))
     if off:
-        run.notes.append(f"{INTERNALS}: {off} law ticks on states the bag does not hold: not in the time series")
+        run.notes.append(f"{INTERNALS_ABS}: {off} law ticks on states the bag does not hold: not in the time series")
     answered = int(np.sum(al.answered))
     if answered < n:
         run.notes.append(f"{st.cmd_topic}: {answered} commands for {n} states")
@@ -191,7 +184,7 @@ def _applied_torque(run, row_ns, dt_ns, tau_ctl, st: Streams, desc, sim) -> np.n
         joint_of, limit = {a: a for a in actuators}, np.full(len(actuators), np.inf)
     tau = np.clip(tau_ctl, -limit, limit)
     if not (js_names and len(joint_of) == len(actuators) and all(j in js_names for j in joint_of.values())):
-        run.notes.append(f"{JOINT_STATES}: no effort for every actuator: applied torque = the command's")
+        run.notes.append(f"{JOINT_STATES_ABS}: no effort for every actuator: applied torque = the command's")
         return tau
     missing, index = 0, {}
     for r, t_ns in enumerate(row_ns):
@@ -204,54 +197,48 @@ def _applied_torque(run, row_ns, dt_ns, tau_ctl, st: Streams, desc, sim) -> np.n
             index[names] = [names.index(joint_of[a]) for a in actuators]
         tau[r] = nxt[3][index[names]]
     if missing:
-        run.notes.append(f"{JOINT_STATES}: no state one step after {missing} states: their applied torque is the "
+        run.notes.append(f"{JOINT_STATES_ABS}: no state one step after {missing} states: their applied torque is the "
                          "command's")
     return tau
 
 
 def _state(run, row_ns, st: Streams, desc) -> tuple[np.ndarray, np.ndarray]:
+    """q, v per row by the controller's decode (:class:`~wmm_control.wire.state.StateMap`); NaN where the bag lacks
+    the odometry or the joints of a state. Without the robot description: the joints not named wheel*, and v's
+    platform part the body twist [u_x, u_y, φ̇] itself."""
     js, odom, js_names = st.js, st.odom, st.js_names
     N = len(row_ns)
-    if desc is not None:
-        joints = list(desc.steer_joints) + list(desc.arm_joints)
-        m, s = desc.platform.m, desc.platform.s
-    else:
-        joints = [j for j in js_names if not j.startswith("wheel")]
-        m, s = 3, 0
+    smap = StateMap(desc) if desc is not None else None
+    joints = smap.joints if smap is not None else [j for j in js_names if not j.startswith("wheel")]
+    m = smap.m if smap is not None else 3
     q = np.full((N, 3 + len(joints)), np.nan)
     v = np.full((N, m + len(joints)), np.nan)
     if not all(j in js_names for j in joints):
-        run.notes.append(f"{JOINT_STATES}: joints {joints} not all present: q, v left NaN")
+        run.notes.append(f"{JOINT_STATES_ABS}: joints {joints} not all present: q, v left NaN")
         return q, v
-    twist = np.full((N, 3), np.nan)
-    no_odom, index = 0, {}
+    nan_joints = np.full(len(joints), np.nan)
+    no_odom, index, phi = 0, {}, None
     for r, t_ns in enumerate(row_ns):
         t_ns = int(t_ns)
         names, pos, vel, _ = js[t_ns]
         if names not in index:
             index[names] = [names.index(j) for j in joints] if all(j in names for j in joints) else None
         idx = index[names]
-        if idx is not None and len(pos) == len(names) and len(vel) == len(names):
-            q[r, 3:], v[r, m:] = pos[idx], vel[idx]
-        if t_ns not in odom:
+        pos_r, vel_r = (pos[idx], vel[idx]) if idx is not None and len(pos) == len(names) == len(vel) else \
+            (nan_joints, nan_joints)
+        if t_ns in odom:
+            pose, tw = odom[t_ns]
+            x, y, _, ox, oy, oz, ow = pose
+            phi = continuous_heading(yaw(ox, oy, oz, ow), phi)
+            pose_r, twist_r = (x, y, phi), (tw[0], tw[1], tw[5])
+        else:
             no_odom += 1
-            continue
-        pose, tw = odom[t_ns]
-        x, y, _, ox, oy, oz, ow = pose
-        q[r, 0], q[r, 1] = x, y
-        q[r, 2] = math.atan2(2.0 * (ow * oz + ox * oy), 1.0 - 2.0 * (oy * oy + oz * oz))
-        twist[r] = tw[0], tw[1], tw[5]
+            pose_r, twist_r = (np.nan,) * 3, (np.nan,) * 3
+        if smap is not None:
+            smap.fill(q[r], v[r], pose_r, twist_r, pos_r, vel_r)
+        else:
+            q[r, :3], q[r, 3:], v[r, :3], v[r, 3:] = pose_r, pos_r, twist_r, vel_r
     if no_odom:
-        run.notes.append(f"{ODOM}: no odometry for {no_odom} of {N} states: their platform pose and rates are NaN")
-    ok = np.isfinite(q[:, 2])
-    q[ok, 2] = np.unwrap(q[ok, 2])
-    if desc is None:
-        v[:, :3] = twist
-        return q, v
-    plat, prm = desc.platform, desc.params
-    A_pinv = np.linalg.pinv(np.vstack([plat.Q(np.zeros(0), prm), plat.b(np.zeros(0), prm)])) if s == 0 else None
-    for r in range(N):
-        A = A_pinv if A_pinv is not None else np.linalg.pinv(
-            np.vstack([plat.Q(q[r, 3:3 + s], prm), plat.b(q[r, 3:3 + s], prm)]))
-        v[r, :m] = A @ twist[r]
+        run.notes.append(f"{ODOM_ABS}: no odometry for {no_odom} of {N} states: their platform pose and rates are "
+                         "NaN")
     return q, v

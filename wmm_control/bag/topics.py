@@ -1,6 +1,7 @@
-"""The topics of the stack as a bag sees them: names, Jazzy type names, the QoS the contract offers.
+"""The topics of the stack as a bag sees them: Jazzy type names, the QoS the contract offers, which the stack owns.
 
-ROS-free (no rclpy): the recorder and the replay convert these with :mod:`wmm_control.bag.ros`.
+ROS-free (no rclpy): the recorder and the replay convert these with :mod:`wmm_control.bag.ros`. The names
+are :mod:`wmm_control.topics` (the absolute ``*_ABS`` form: the bag tools' keys).
 The table is the ROS interface contract (README / DESIGN.md "Data flow and timing"):
 the recorded streams RELIABLE, KEEP_LAST 1000 (``RECORDED_DEPTH``), VOLATILE; /diagnostics depth 10;
 /reference TRANSIENT_LOCAL depth 1, so that a late controller gets the current preview window.
@@ -8,25 +9,15 @@ the recorded streams RELIABLE, KEEP_LAST 1000 (``RECORDED_DEPTH``), VOLATILE; /d
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from wmm_control.protocol import Reason, read_clock_ns, stamp_ok
+from wmm_control.topics import (CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS,
+                                JOINT_STATES_ABS, MARKERS_ABS, ODOM_ABS, RECORDED_DEPTH, REFERENCE_ABS)
 
-from wmm_control import topics as _names
-from wmm_control.topics import RECORDED_DEPTH, canonical
+__all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "contract_qos", "OWNED", "node_topic"]
 
-# The bag tools' names: the root-namespace form of the stack's topics (a bag of a namespaced stack records
-# /robot1/joint_states …; the recorder stores the namespace and the reader maps the names back).
-CLOCK, JOINT_STATES, ODOM, REFERENCE, COMMANDS, JOINT_COMMANDS, INTERNALS, DIAGNOSTICS, MARKERS = (
-    canonical(n) for n in (_names.CLOCK, _names.JOINT_STATES, _names.ODOM, _names.REFERENCE, _names.COMMANDS,
-                           _names.JOINT_COMMANDS, _names.INTERNALS, _names.DIAGNOSTICS, _names.MARKERS))
-
-__all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "CLOCK", "JOINT_STATES", "ODOM",
-           "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS", "contract_qos", "clock_ns",
-           "header_stamp_ns", "valid_clock_ns", "valid_header_stamp_ns", "OWNED", "node_topic"]
 
 
 _DEFAULT_TIME = QosTime(0, 0)  # rmw's "unspecified": the DDS default (infinite deadline, lifespan, lease)
@@ -55,14 +46,14 @@ def contract_qos(*, depth: int = 10, transient_local: bool = False) -> Qos:
 
 
 STACK_TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
-    TopicSpec(CLOCK, "rosgraph_msgs/msg/Clock", depth=RECORDED_DEPTH, transient_local=True),
-    TopicSpec(JOINT_STATES, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
-    TopicSpec(ODOM, "nav_msgs/msg/Odometry", depth=RECORDED_DEPTH),
-    TopicSpec(REFERENCE, "trajectory_msgs/msg/JointTrajectory", depth=1, transient_local=True),
-    TopicSpec(JOINT_COMMANDS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
-    TopicSpec(COMMANDS, "std_msgs/msg/Float64MultiArray", depth=RECORDED_DEPTH),
-    TopicSpec(INTERNALS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
-    TopicSpec(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"),
+    TopicSpec(CLOCK_ABS, "rosgraph_msgs/msg/Clock", depth=RECORDED_DEPTH, transient_local=True),
+    TopicSpec(JOINT_STATES_ABS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
+    TopicSpec(ODOM_ABS, "nav_msgs/msg/Odometry", depth=RECORDED_DEPTH),
+    TopicSpec(REFERENCE_ABS, "trajectory_msgs/msg/JointTrajectory", depth=1, transient_local=True),
+    TopicSpec(JOINT_COMMANDS_ABS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
+    TopicSpec(COMMANDS_ABS, "std_msgs/msg/Float64MultiArray", depth=RECORDED_DEPTH),
+    TopicSpec(INTERNALS_ABS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
+    TopicSpec(DIAGNOSTICS_ABS, "diagnostic_msgs/msg/DiagnosticArray"),
 )}
 
 # What the recorder records by default: the stack, plus live parameter changes and the nodes' logs.
@@ -70,12 +61,13 @@ DEFAULT_TOPICS: dict[str, TopicSpec] = {
     **STACK_TOPICS,
     "/parameter_events": TopicSpec("/parameter_events", "rcl_interfaces/msg/ParameterEvent", depth=1000),
     "/rosout": TopicSpec("/rosout", "rcl_interfaces/msg/Log", depth=1000),
-    MARKERS: TopicSpec(MARKERS, "visualization_msgs/msg/MarkerArray", depth=100),  # the robot, for Foxglove
+    MARKERS_ABS: TopicSpec(MARKERS_ABS, "visualization_msgs/msg/MarkerArray", depth=100),  # the robot, for Foxglove
 }
 
 # The topics the stack owns: relative names in the nodes (they move with a namespace); the others (/clock,
 # /parameter_events, /rosout) are global.
-OWNED = (JOINT_STATES, ODOM, REFERENCE, COMMANDS, JOINT_COMMANDS, INTERNALS, DIAGNOSTICS, MARKERS)
+OWNED = (JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS, COMMANDS_ABS, JOINT_COMMANDS_ABS, INTERNALS_ABS, DIAGNOSTICS_ABS,
+         MARKERS_ABS)
 
 
 def node_topic(name: str) -> str:
@@ -84,36 +76,4 @@ def node_topic(name: str) -> str:
 
 
 # The streams of the closed loop: the recorder is "ready" when it is matched to a publisher on each.
-READY_TOPICS = (JOINT_STATES, ODOM, REFERENCE, JOINT_COMMANDS, INTERNALS)
-
-_CLOCK = struct.Struct("<iI")
-_CLOCK_BE = struct.Struct(">iI")
-
-
-def clock_ns(data: bytes | memoryview) -> int:
-    """Sim time [ns] carried by a serialized rosgraph_msgs/Clock (CDR: 4-byte encapsulation, int32 sec, uint32 ns).
-
-    Parsed in place (no message decode): the recorder needs it for every /clock message. The same bytes
-    are the header stamp of any message whose first field is a std_msgs/Header (:func:`header_stamp_ns`).
-    """
-    little = data[1] & 1  # encapsulation id 0x0001 = CDR_LE, 0x0000 = CDR_BE
-    sec, nsec = (_CLOCK if little else _CLOCK_BE).unpack_from(data, 4)
-    return sec * 1_000_000_000 + nsec
-
-
-header_stamp_ns = clock_ns
-
-
-def valid_clock_ns(data: bytes | memoryview) -> int | None:
-    """:func:`wmm_control.protocol.read_clock_ns`, with None for a refused /clock (never raises)."""
-    t = read_clock_ns(data)
-    return None if isinstance(t, Reason) else t
-
-
-def valid_header_stamp_ns(data: bytes | memoryview) -> int | None:
-    """The header stamp [ns] of a serialized message starting with a std_msgs/Header, None when it is no time
-    (:func:`wmm_control.protocol.stamp_ok`) or the bytes are too short (never raises)."""
-    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
-        return None
-    sec, nsec = (_CLOCK if data[1] & 1 else _CLOCK_BE).unpack_from(data, 4)
-    return sec * 1_000_000_000 + nsec if stamp_ok(sec, nsec) else None
+READY_TOPICS = (JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS, JOINT_COMMANDS_ABS, INTERNALS_ABS)

@@ -41,10 +41,10 @@ from std_msgs.msg import Float64MultiArray
 from wmm_control.bench import procs
 from wmm_control.bench.misses import RT_WARMUP_S, period_stats
 from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import Float64ArrayWriter, JointStateWriter
 from wmm_control.nodes.spin import HotCallbackGroup, drain, hot_loop_enabled, run_main, set_realtime_priority
 from wmm_control.nodes.controller_node import REALTIME_PRIORITY as ANSWER_PRIORITY
 from wmm_control.protocol import START_SETTLE_S
+from wmm_control.wire.cdr import Float64ArrayWriter, JointStateWriter
 from wmm_sim.nodes.sim_node import REALTIME_MAX_LAG_PERIODS as MAX_LAG_PERIODS
 from wmm_sim.nodes.sim_node import REALTIME_PRIORITY as PACER_PRIORITY
 from wmm_sim.nodes.sim_node import REALTIME_SWITCH_INTERVAL_S as SWITCH_INTERVAL_S

@@ -53,8 +53,8 @@ from wmm_control.model.robot import build_robot
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
 from wmm_control.nodes.graph import clock_error
-from wmm_control.nodes.messages import (CommandEncoder, InternalsEncoder, JointCommandEncoder, StateDecoder,
-                                        actuator_order, read_reference)
+from wmm_control.nodes.reference_msgs import read_reference
+from wmm_control.wire import CommandEncoder, InternalsEncoder, JointCommandEncoder, StateDecoder, actuator_order
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
 from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock
 from wmm_control.nodes.spin import HotCallbackGroup, run_main, set_realtime_priority

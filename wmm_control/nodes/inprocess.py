@@ -1,7 +1,7 @@
 """The three nodes in one process, one rclpy context and one executor: for tests and benchmarks.
 
 Everything still goes over DDS (the nodes cannot tell); only process boundaries are missing. A probe node
-records every /wmm_controller/internals message (raw, decoded with :mod:`wmm_control.nodes.cdr`).
+records every /wmm_controller/internals message (raw, decoded with :mod:`wmm_control.wire.cdr`).
 
 Example::
 
@@ -21,13 +21,13 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
-from wmm_control.nodes import qos
-from wmm_control.nodes.cdr import JointStateReader
+from wmm_control import topics
 from wmm_control.nodes.controller_node import ControllerNode
 from wmm_control.nodes.reference_node import ReferenceNode
 from wmm_control.nodes.ros_params import to_overrides
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, make_executor
 from wmm_control.scenario import Scenario
+from wmm_control.wire.cdr import JointStateReader
 
 __all__ = ["InProcessStack"]
 
@@ -58,7 +58,7 @@ class InProcessStack:
             self.probe = rclpy.create_node("wmm_probe", context=ctx)
             self._rows: list[tuple[int, tuple[float, ...]]] = []
             self._reader = JointStateReader()
-            self._probe_sub = self.probe.create_subscription(JointState, qos.INTERNALS, self._on_internals, 100000,
+            self._probe_sub = self.probe.create_subscription(JointState, topics.INTERNALS, self._on_internals, 100000,
                                                              raw=True, callback_group=HotCallbackGroup())
             self.nodes.append(self.probe)
             self.reference = ReferenceNode(context=ctx, parameter_overrides=to_overrides(scenario.reference))

@@ -1,4 +1,4 @@
-"""Topic names and QoS of the stack (the ROS interface contract), chosen on purpose:
+"""The QoS profiles of the stack (the ROS interface contract), chosen on purpose:
 
 - state (/joint_states, /odom), commands and internals: RELIABLE, KEEP_LAST 1000, VOLATILE. Lockstep has
   one state and one command in flight at a time for the controller; the depth is for the recorder, which
@@ -27,17 +27,13 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES, ODOM,
-                                RECORDED_DEPTH, REFERENCE)
+# The topic names are wmm_control.topics (import them from there). Re-exported here only for the sim and
+# controller nodes being rewritten (they still write qos.JOINT_STATES …); not a second definition.
+from wmm_control.topics import (CLOCK, COMMANDS, DIAGNOSTICS, INTERNALS, JOINT_COMMANDS, JOINT_STATES,  # noqa: F401
+                                ODOM, RECORDED_DEPTH, REFERENCE, SIM_STREAMS, STACK_STREAMS)
 
-__all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
-           "STATE_QOS", "STATE_READER_REALTIME_QOS", "COMMAND_QOS", "COMMAND_READER_QOS", "INTERNALS_QOS", "REFERENCE_QOS", "CLOCK_QOS",
-           "CLOCK_READER_QOS", "DIAGNOSTICS_QOS", "SIM_STREAMS", "STACK_STREAMS"]
-
-
-#: The streams the sim publishes, and every stream of the closed loop (what a recorder must see).
-SIM_STREAMS = (CLOCK, JOINT_STATES, ODOM)
-STACK_STREAMS = (CLOCK, JOINT_STATES, ODOM, REFERENCE, JOINT_COMMANDS, INTERNALS)
+__all__ = ["STATE_QOS", "STATE_READER_REALTIME_QOS", "COMMAND_QOS", "COMMAND_READER_QOS", "INTERNALS_QOS",
+           "REFERENCE_QOS", "CLOCK_QOS", "CLOCK_READER_QOS", "DIAGNOSTICS_QOS"]
 
 
 def _reliable(depth: int, transient_local: bool = False) -> QoSProfile:

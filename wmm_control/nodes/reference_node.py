@@ -35,10 +35,12 @@ from trajectory_msgs.msg import JointTrajectory
 from wmm_control.errors import ConfigError
 from wmm_control.model.description import load_description
 from wmm_control.model.kinematics import OutputMap
+from wmm_control import topics
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, diagnostic_array
 from wmm_control.nodes.graph import clock_error
-from wmm_control.nodes.messages import NS, reference_message
+from wmm_control.nodes.reference_msgs import reference_message
+from wmm_control.protocol import NS
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
 from wmm_control.nodes.slow_clock import follow_clock_slowly
 from wmm_control.nodes.spin import run_main
@@ -70,7 +72,7 @@ class ReferenceNode(Node):
         self._n_extra = desc.p - 2 - desc.n
         self._validate(P, set(P))
         self.trajectory = make_trajectory(P, self._n_extra, self._n_arm)
-        self._pub = self.create_publisher(JointTrajectory, qos.REFERENCE, qos.REFERENCE_QOS)
+        self._pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos.REFERENCE_QOS)
         self.window_start_ns: int | None = None
         self._window_now_ns = 0  # sim time when the current window was made
         self.window_end_ns = 0
@@ -86,7 +88,7 @@ class ReferenceNode(Node):
         self._jump = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=True),
             post_callback=self._on_jump)
-        self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady)
         self.create_timer(STILL_REPUBLISH_S / 4, self._on_still_timer, clock=steady)

@@ -27,11 +27,13 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from wmm_control import topics
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters
-from wmm_control.protocol import Partner, Reason, read_clock_ns
+from wmm_control.protocol import Partner, Reason
+from wmm_control.wire.clock import read_clock_ns
 
-__all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "StateClock", "clock_ns", "ClockReader",
+__all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "StateClock", "ClockReader",
            "CLOCK_PARTNER_TIMEOUT_S"]
 
 CLOCK_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a /clock publisher silent this long is given up (the sim restarted)
@@ -50,16 +52,8 @@ class _NeverReady(CallbackGroup):
         pass
 
 
-def clock_ns(msg: bytes) -> int:
-    """rosgraph_msgs/Clock, serialized (CDR) → sim time [integer ns]; ValueError for anything else."""
-    t = read_clock_ns(msg)
-    if isinstance(t, Reason):
-        raise ValueError(f"not a sim time on /clock ({t})")
-    return t
-
-
 class ClockReader:
-    """/clock as a node accepts it: valid stamps only (:func:`~wmm_control.protocol.read_clock_ns`), from the one
+    """/clock as a node accepts it: valid stamps only (:func:`~wmm_control.wire.clock.read_clock_ns`), from the one
     publisher it paired with (:class:`~wmm_control.protocol.Partner`, any gap: the readers keep the newest
     sample only); refusals counted by reason in ``rejected`` (shared with the node's own counters)."""
 
@@ -110,7 +104,7 @@ class SlowClock:
         self._source = _take_over_clock(node)
         self.reader = ClockReader(rejected)
         self._newest: list[tuple[bytes, dict | None]] = []  # set by the callback if an executor serves it anyway
-        self._sub = node.create_subscription(ClockMsg, qos.CLOCK, self._on_clock, qos.CLOCK_READER_QOS,
+        self._sub = node.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, qos.CLOCK_READER_QOS,
                                              callback_group=_NeverReady(), raw=True)
         self._last_ns: int | None = None
         self.last_change_s = time.monotonic()  # [s, wall] when sim time last moved
@@ -178,7 +172,7 @@ class SimTimeTimer:
         self.skipped = 0  # ticks that fell between two firings (the timer fired late)
         self.reader = ClockReader(rejected)
         self.subscription = node.create_subscription(
-            ClockMsg, qos.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+            ClockMsg, topics.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
             raw=True, callback_group=callback_group)
 
     @property

@@ -19,7 +19,7 @@ import numpy as np
 from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
-from wmm_control.topics import MARKERS
+from wmm_control.topics import MARKERS, REFERENCE
 from wmm_sim.viz import RobotGeometry
 
 __all__ = ["MarkerBuilder", "MARKERS_TOPIC", "TRAIL_POINTS", "PATH_POINTS"]
@@ -118,7 +118,7 @@ class SimMarkers:
         self.every = max(1, int(round(1.0 / (dt * rate_hz))))
         self.pub = node.create_publisher(MarkerArray, MARKERS_TOPIC, QoSProfile(
             depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
-        node.create_subscription(JointTrajectory, qos.REFERENCE, self._on_reference, qos.REFERENCE_QOS)
+        node.create_subscription(JointTrajectory, REFERENCE, self._on_reference, qos.REFERENCE_QOS)
         self.published = 0
         self._state = state
         if state is not None:

@@ -59,7 +59,7 @@ from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import Counters, LoopStats, diagnostic_array
 from wmm_sim.fair_lock import FairLock
 from wmm_control.nodes.graph import clock_error
-from wmm_control.nodes.messages import CommandDecoder, JointCommandDecoder, StateEncoder, actuator_order, set_stamp
+from wmm_control.wire import CommandDecoder, JointCommandDecoder, StateEncoder, actuator_order, set_stamp
 from wmm_control.nodes.ros_params import LiveParams
 from wmm_control.nodes.spin import HotCallbackGroup, SubscriptionWait, drain, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS

@@ -1,15 +1,21 @@
-"""The per-step messages in serialized (CDR) form, read and written in place without rclpy message objects.
+"""The one CDR layer of the stack: the messages it reads and writes by hand, in place, without rclpy (ROS-free).
 
 Every control step carries /clock, /joint_states, /odom, a command and an internals message. Turning them
 into rclpy message objects costs more than the rest of a tick's message handling (an Odometry, with its two
-36-double covariances, takes about 70 µs to deserialize in Python; unpacking its fields here about 3 µs).
-So the controller subscribes to the state raw and reads the few fields it needs, the sim reads commands
-raw, and the writers serialize a message once and then only overwrite its numbers (numpy views into the
-bytes). Other nodes see ordinary messages. Layout: XCDR1 as ROS 2 uses it — a 4-byte encapsulation header
-(0x00 0x01 = little endian), then the fields in order, each primitive aligned to its size relative to the
-end of that header; strings are a uint32 length (including the NUL) and the bytes; sequences a uint32
-count and the elements (aligned only when there is at least one). Tests check both directions against
-rclpy's own serializer.
+36-double covariances, takes about 70 µs to deserialize in Python; unpacking its fields here about 3 µs), and
+a 60 s bag at 1 kHz holds 60 000 of each. So the controller reads the state raw, the sim reads commands raw,
+the bag reader reads the recorded streams raw, and the writers serialize a message once and then only
+overwrite its numbers (numpy views into the bytes). Layout: XCDR1 as ROS 2 uses it — a 4-byte encapsulation
+header (0x00 0x01 = little endian, 0x00 0x00 = big endian), then the fields in order, each primitive aligned
+to its size relative to the end of that header; strings are a uint32 length (including the NUL) and the
+bytes; sequences a uint32 count and the elements (aligned only when there is at least one).
+
+Two kinds of reader share one walk of each layout: the nodes' (``read_*``, :class:`JointStateReader`,
+:class:`JointCommandReader`) check the stamp (:class:`~wmm_control.wire.errors.StampError`) and that every
+sequence has one entry per name or none; the bag's (:func:`joint_state`, :func:`odometry`) take what was
+recorded as it is (the analysis decides what to do with it). Both raise
+:class:`~wmm_control.wire.errors.CdrError` on bytes that are not the layout. Tests check both directions
+against rclpy's own serializer (and the bag readers against rosbags'), both endiannesses.
 """
 
 from __future__ import annotations
@@ -18,18 +24,13 @@ import struct
 
 import numpy as np
 
-__all__ = ["CdrError", "StampError", "read_odometry", "read_joint_state", "read_joint_command", "read_float64_array",
-           "JointStateReader", "JointCommandReader", "decode_names", "JointStateWriter", "Float64ArrayWriter", "StateWriter"]
+from wmm_control.wire.errors import CdrError, StampError
+
+__all__ = ["CdrError", "StampError", "read_odometry", "read_joint_command", "read_float64_array",
+           "JointStateReader", "JointCommandReader", "JointStateNames", "joint_state", "odometry", "CdrWriter",
+           "write_stamp", "JointStateWriter", "Float64ArrayWriter", "StateWriter"]
 
 _HEAD = 4  # encapsulation header
-
-
-class CdrError(ValueError):
-    """The bytes are not a well-formed message of the expected type."""
-
-
-class StampError(CdrError):
-    """A well-formed message whose header stamp is no time: sec < 0 or nanosec >= 1e9."""
 
 
 def _stamp_ns(sec: int, nsec: int) -> int:
@@ -57,25 +58,54 @@ def _skip_string(buf, off: int, e: str) -> int:
     return end
 
 
-def read_odometry(buf) -> tuple[int, tuple[float, ...]]:
-    """(stamp [ns], (x, y, q_x, q_y, q_z, q_w, v_x, v_y, ω_z)) of a serialized nav_msgs/Odometry."""
+# -- nav_msgs/Odometry ----------------------------------------------------------------------------------------
+
+def _odometry_layout(buf) -> tuple[str, int, int, int]:
+    """(endianness, stamp sec, nanosec, offset of pose.pose) of a serialized nav_msgs/Odometry."""
     try:
         e = _endian(buf)
         sec, nsec = struct.unpack_from(e + "iI", buf, _HEAD)
         off = _skip_string(buf, _HEAD + 8, e)  # header.frame_id
-        off = _skip_string(buf, off, e)  # child_frame_id
-        off = _align(off, 8)
-        x, y, _, qx, qy, qz, qw = struct.unpack_from(e + "7d", buf, off)
-        vx, vy, _, _, _, wz = struct.unpack_from(e + "6d", buf, off + 8 * (7 + 36))
+        off = _align(_skip_string(buf, off, e), 8)  # child_frame_id
     except struct.error as err:
         raise CdrError(f"truncated Odometry ({err})") from err
+    if off + 8 * (7 + 36 + 6) > len(buf):  # pose, its covariance, twist
+        raise CdrError("truncated Odometry (pose or twist runs past the end)")
+    return e, sec, nsec, off
+
+
+def read_odometry(buf) -> tuple[int, tuple[float, ...]]:
+    """(stamp [ns], (x, y, q_x, q_y, q_z, q_w, v_x, v_y, ω_z)) of a serialized nav_msgs/Odometry."""
+    e, sec, nsec, off = _odometry_layout(buf)
+    x, y, _, qx, qy, qz, qw = struct.unpack_from(e + "7d", buf, off)
+    vx, vy, _, _, _, wz = struct.unpack_from(e + "6d", buf, off + 8 * (7 + 36))
     return _stamp_ns(sec, nsec), (x, y, qx, qy, qz, qw, vx, vy, wz)
 
 
-def _parse_joint_state(buf) -> tuple[int, int, int, int, tuple[int, int], tuple[int, int], str, tuple[int, int],
-                                     tuple[int, int]]:
-    """(stamp [ns], name list start, end, name count, (offset, length) of position and of velocity, endianness,
-    (offset, length) of effort, (start, end) of the header's frame_id bytes)."""
+def odometry(buf) -> tuple[int, np.ndarray, np.ndarray]:
+    """The bag's read of a nav_msgs/Odometry: (stamp [ns], pose [x, y, z, qx, qy, qz, qw], twist [vx, vy, vz, wx,
+    wy, wz]), the arrays read-only views into ``buf``; the stamp as recorded (not checked)."""
+    e, sec, nsec, off = _odometry_layout(buf)
+    pose = np.frombuffer(buf, dtype=e + "f8", count=7, offset=off)
+    twist = np.frombuffer(buf, dtype=e + "f8", count=6, offset=off + 8 * (7 + 36))  # after the pose covariance
+    return sec * 1_000_000_000 + nsec, pose, twist
+
+
+# -- sensor_msgs/JointState -----------------------------------------------------------------------------------
+
+class JointStateNames:
+    """Cache of the last decoded name list of a topic (its serialized block and the names; they rarely change)."""
+
+    def __init__(self) -> None:
+        self.block: bytes = b""
+        self.names: tuple[str, ...] = ()
+
+
+def _joint_state_layout(buf, cache: JointStateNames | None = None):
+    """The walk of a serialized sensor_msgs/JointState: (endianness, stamp sec, nanosec, (start, end) of the
+    header's frame_id bytes, name list start, end, names, [(offset, length)] of position, velocity, effort).
+    CdrError when the bytes are not the layout; nothing else is checked. With ``cache``, a name list whose
+    bytes are the cached block is not decoded again (and a decoded one is cached)."""
     try:
         e = _endian(buf)
         sec, nsec = struct.unpack_from(e + "iI", buf, _HEAD)
@@ -83,52 +113,70 @@ def _parse_joint_state(buf) -> tuple[int, int, int, int, tuple[int, int], tuple[
         off = _skip_string(buf, _HEAD + 8, e)  # header.frame_id
         frame = (frame0, max(off - 1, frame0))  # without the NUL
         names_start = off = _align(off, 4)
-        (count,) = struct.unpack_from(e + "I", buf, off)
-        off += 4
-        for _ in range(count):
-            off = _skip_string(buf, off, e)
+        block = cache.block if cache is not None else b""
+        if block and buf[names_start:names_start + len(block)] == block:
+            names, off = cache.names, names_start + len(block)
+        else:
+            (count,) = struct.unpack_from(e + "I", buf, off)
+            off += 4
+            out = []
+            for _ in range(count):
+                start = _align(off, 4) + 4
+                off = _skip_string(buf, off, e)
+                out.append(bytes(buf[start:off - 1]).decode())
+            names = tuple(out)
+            if cache is not None:
+                cache.block, cache.names = bytes(buf[names_start:off]), names
         names_end = off
-        offsets = []
+        seqs = []
         for _ in range(3):  # position, velocity, effort
             off = _align(off, 4)
             (n,) = struct.unpack_from(e + "I", buf, off)
-            if n not in (count, 0):
-                raise CdrError("position / velocity / effort must have one entry per name (or none)")
             off += 4
             if n:
                 off = _align(off, 8)
             if off + 8 * n > len(buf):
                 raise CdrError("sequence runs past the end")
-            offsets.append((off, n))
+            seqs.append((off, n))
             off += 8 * n
     except struct.error as err:
         raise CdrError(f"truncated JointState ({err})") from err
-    return (_stamp_ns(sec, nsec), names_start, names_end, count, offsets[0], offsets[1], e, offsets[2], frame)
+    except UnicodeDecodeError as err:
+        raise CdrError(f"bad name list ({err})") from err
+    return e, sec, nsec, frame, names_start, names_end, names, seqs
 
 
-def read_joint_state(buf) -> tuple[int, bytes, int, np.ndarray, np.ndarray]:
-    """(stamp [ns], the serialized name list, name count, position, velocity) of a sensor_msgs/JointState.
-
-    Position and velocity have one entry per name or none (CdrError otherwise); they are read-only views
-    into ``buf``.
-    """
-    t_ns, n0, n1, count, (p_off, p_n), (v_off, v_n), e, _, _ = _parse_joint_state(buf)
-    return (t_ns, bytes(buf[n0:n1]), count, np.frombuffer(buf, dtype=e + "f8", count=p_n, offset=p_off),
-            np.frombuffer(buf, dtype=e + "f8", count=v_n, offset=v_off))
+def joint_state(buf, cache: JointStateNames | None = None):
+    """The bag's read of a sensor_msgs/JointState: (stamp [ns], names, position, velocity, effort), the arrays
+    read-only views into ``buf`` of the lengths recorded; the stamp as recorded (not checked)."""
+    e, sec, nsec, _, _, _, names, seqs = _joint_state_layout(buf, cache)
+    dt = e + "f8"
+    position, velocity, effort = (np.frombuffer(buf, dtype=dt, count=n, offset=off) for off, n in seqs)
+    return sec * 1_000_000_000 + nsec, names, position, velocity, effort
 
 
-def _parse_joint_command(buf) -> tuple[int, str, list[str], int, int, tuple[int, int], int]:
+def _parse_joint_state(buf):
+    """The nodes' checks on :func:`_joint_state_layout`: a stamp that is a time, every sequence one entry per
+    name or none. (stamp [ns], name list start, end, names, (offset, length) of position, velocity, effort,
+    endianness, (start, end) of frame_id)."""
+    e, sec, nsec, frame, n0, n1, names, seqs = _joint_state_layout(buf)
+    count = len(names)
+    if any(n not in (count, 0) for _, n in seqs):
+        raise CdrError("position / velocity / effort must have one entry per name (or none)")
+    return _stamp_ns(sec, nsec), n0, n1, names, seqs[0], seqs[1], seqs[2], e, frame
+
+
+def _parse_joint_command(buf) -> tuple[int, str, tuple[str, ...], int, int, tuple[int, int], int]:
     """(stamp [ns], header.frame_id, names, effort offset, effort length, (start, end) of frame_id, name list
     start) of a serialized JointState used as a command; the checks of :func:`read_joint_command`."""
-    t_ns, n0, n1, count, _, _, e, (f_off, f_n), frame = _parse_joint_state(buf)
-    if f_n != count:
-        raise CdrError(f"effort must have one entry per name ({count}), got {f_n}")
+    t_ns, n0, _, names, _, _, (f_off, f_n), e, frame = _parse_joint_state(buf)
+    if f_n != len(names):
+        raise CdrError(f"effort must have one entry per name ({len(names)}), got {f_n}")
     if e != "<":
         raise CdrError("big-endian JointState is not supported")
     try:
         frame_id = bytes(buf[frame[0]:frame[1]]).decode()
-        names = decode_names(bytes(buf[n0:n1]))
-    except (struct.error, UnicodeDecodeError) as err:
+    except UnicodeDecodeError as err:
         raise CdrError(f"bad string ({err})") from err
     return t_ns, frame_id, names, f_off, f_n, frame, n0
 
@@ -137,34 +185,13 @@ def read_joint_command(buf) -> tuple[int, str, list[str], np.ndarray]:
     """(stamp [ns], header.frame_id, names, effort) of a serialized sensor_msgs/JointState used as a command
     (effort one entry per name; CdrError otherwise, StampError for a stamp that is no time)."""
     t_ns, frame_id, names, f_off, f_n, _, _ = _parse_joint_command(buf)
-    return t_ns, frame_id, names, np.frombuffer(buf, dtype="<f8", count=f_n, offset=f_off)
-
-
-def read_float64_array(buf) -> np.ndarray:
-    """The data of a serialized std_msgs/Float64MultiArray (the layout is skipped), a read-only view."""
-    try:
-        e = _endian(buf)
-        (ndim,) = struct.unpack_from(e + "I", buf, _HEAD)
-        off = _HEAD + 4
-        for _ in range(ndim):
-            off = _skip_string(buf, off, e)  # label
-            off = _align(off, 4) + 8  # size, stride
-        off = _align(off, 4) + 4  # data_offset
-        (n,) = struct.unpack_from(e + "I", buf, off)
-        off += 4
-        if n:
-            off = _align(off, 8)
-        if off + 8 * n > len(buf):
-            raise CdrError("data runs past the end")
-    except struct.error as err:
-        raise CdrError(f"truncated Float64MultiArray ({err})") from err
-    return np.frombuffer(buf, dtype=e + "f8", count=n, offset=off)
+    return t_ns, frame_id, list(names), np.frombuffer(buf, dtype="<f8", count=f_n, offset=f_off)
 
 
 class JointStateReader:
-    """:func:`read_joint_state` with a fast path: while a message has the same size and the same header
-    frame and name list as the last one, its position and velocity are unpacked at the known offsets.
-    Position and velocity have one entry per name, or none."""
+    """The nodes' read of a sensor_msgs/JointState (stamp checked; position and velocity one entry per name, or
+    none) with a fast path: while a message has the same size and the same header frame and name list as the
+    last one, its position and velocity are unpacked at the known offsets."""
 
     def __init__(self):
         self._key: bytes | None = None
@@ -180,13 +207,10 @@ class JointStateReader:
             sec, nsec = struct.unpack_from("<iI", buf, _HEAD)
             return (_stamp_ns(sec, nsec), self._pos_fmt.unpack_from(buf, self._pos_off),
                     self._vel_fmt.unpack_from(buf, self._vel_off), False)
-        t_ns, n0, n1, count, (p_off, p_n), (v_off, v_n), e, _, _ = _parse_joint_state(buf)
+        t_ns, _, n1, names, (p_off, p_n), (v_off, v_n), _, e, _ = _parse_joint_state(buf)
         if e != "<":
             raise CdrError("big-endian JointState is not supported")
-        try:
-            self.names = decode_names(bytes(buf[n0:n1]))
-        except (struct.error, UnicodeDecodeError) as err:
-            raise CdrError(f"bad name list ({err})") from err
+        self.names = list(names)
         self._size, self._names_end, self._key = len(buf), n1, bytes(buf[12:n1])
         self._pos_fmt, self._vel_fmt = struct.Struct(f"<{p_n}d"), struct.Struct(f"<{v_n}d")
         self._pos_off, self._vel_off = p_off, v_off
@@ -220,26 +244,44 @@ class JointCommandReader:
                 raise CdrError(f"bad string ({err})") from err
             return t_ns, frame_id, self._effort.unpack_from(buf, self._effort_off), False
         t_ns, frame_id, names, f_off, f_n, frame, n0 = _parse_joint_command(buf)
-        self.names = names
+        self.names = list(names)
         self._size, self._head, self._frame_len = len(buf), bytes(buf[:_HEAD]), bytes(buf[_HEAD + 8:_HEAD + 12])
         self._key0, self._key1, self._key = n0, f_off, bytes(buf[n0:f_off])  # names and the sequence lengths
         self._frame, self._effort, self._effort_off = frame, struct.Struct(f"<{f_n}d"), f_off
         return t_ns, frame_id, self._effort.unpack_from(buf, f_off), True
 
 
-def decode_names(names: bytes) -> list[str]:
-    """The strings of a serialized name list (as returned by :func:`read_joint_state`), little endian."""
-    (count,) = struct.unpack_from("<I", names, 0)
-    out, off = [], 4
-    for _ in range(count):
-        off = (off + 3) & ~3  # names_start is 4-aligned relative to the payload
-        (n,) = struct.unpack_from("<I", names, off)
-        out.append(names[off + 4:off + 4 + n - 1].decode())
-        off += 4 + n
-    return out
+# -- std_msgs/Float64MultiArray -------------------------------------------------------------------------------
+
+def read_float64_array(buf) -> np.ndarray:
+    """The data of a serialized std_msgs/Float64MultiArray (the layout is skipped), a read-only view."""
+    try:
+        e = _endian(buf)
+        (ndim,) = struct.unpack_from(e + "I", buf, _HEAD)
+        off = _HEAD + 4
+        for _ in range(ndim):
+            off = _skip_string(buf, off, e)  # label
+            off = _align(off, 4) + 8  # size, stride
+        off = _align(off, 4) + 4  # data_offset
+        (n,) = struct.unpack_from(e + "I", buf, off)
+        off += 4
+        if n:
+            off = _align(off, 8)
+        if off + 8 * n > len(buf):
+            raise CdrError("data runs past the end")
+    except struct.error as err:
+        raise CdrError(f"truncated Float64MultiArray ({err})") from err
+    return np.frombuffer(buf, dtype=e + "f8", count=n, offset=off)
 
 
-class _Writer:
+# -- writers (little endian) ----------------------------------------------------------------------------------
+
+def write_stamp(buf: bytearray, off: int, t_ns: int) -> None:
+    """Overwrite the builtin_interfaces/Time at ``off`` of a little-endian message with t [ns]."""
+    struct.pack_into("<iI", buf, off, *divmod(int(t_ns), 1_000_000_000))
+
+
+class CdrWriter:
     """Little-endian XCDR1 writer that records where the numbers it will overwrite later are."""
 
     def __init__(self):
@@ -282,7 +324,7 @@ class JointStateWriter:
     are numpy views (sizes given) that write the message in place; ``data`` is the serialized message."""
 
     def __init__(self, names: list[str], sizes: tuple[int, int, int], frame_id: str = ""):
-        w = _Writer()
+        w = CdrWriter()
         self._stamp = w.stamp()
         self._frame = (w.string(frame_id), len(frame_id.encode()))
         w.u32(len(names))
@@ -295,7 +337,7 @@ class JointStateWriter:
 
     def set_stamp(self, t_ns: int) -> None:
         """Stamp the message with t [ns]."""
-        struct.pack_into("<iI", self.data, self._stamp, *divmod(int(t_ns), 1_000_000_000))
+        write_stamp(self.data, self._stamp, t_ns)
 
     def set_frame_id(self, text: bytes) -> None:
         """Overwrite header.frame_id in place with ``text`` of the length it was built with."""
@@ -309,7 +351,7 @@ class Float64ArrayWriter:
     """A std_msgs/Float64MultiArray with one dimension (label, n, n); ``values`` writes its data in place."""
 
     def __init__(self, label: str, n: int):
-        w = _Writer()
+        w = CdrWriter()
         w.u32(1)  # layout.dim: one MultiArrayDimension
         w.string(label)
         w.u32(n)  # size
@@ -333,7 +375,7 @@ class StateWriter:
         self._js = JointStateWriter(names, (n, n, n))
         self.js = self._js.data
         self.pos, self.vel, self.eff = self._js.position, self._js.velocity, self._js.effort
-        w = _Writer()
+        w = CdrWriter()
         self._odom_stamp = w.stamp()
         w.string(frame_id)
         w.string(child_frame_id)
@@ -349,4 +391,4 @@ class StateWriter:
     def set_stamp(self, t_ns: int) -> None:
         """Stamp both messages with t [ns]."""
         self._js.set_stamp(t_ns)
-        struct.pack_into("<iI", self.odom, self._odom_stamp, *divmod(int(t_ns), 1_000_000_000))
+        write_stamp(self.odom, self._odom_stamp, t_ns)

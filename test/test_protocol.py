@@ -1,5 +1,5 @@
 """The protocol's rules (wmm_control.protocol) on their own, and the stamped-command codec against rclpy's
-serializer: stamps and /clock validation, partner pairing by sequence numbers, the lockstep answer check."""
+serializer: stamps (the /clock reader is test_wire.py), partner pairing by sequence numbers, the lockstep answer check."""
 
 from __future__ import annotations
 
@@ -11,46 +11,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from wmm_control.wire import JointCommandDecoder, JointCommandEncoder
 from wmm_control.protocol import ECHO_WIDTH, Partner, PendingState, Reason, echo_of, log_due, stamp_ok
-from wmm_control.wire.clock import read_clock_ns
 
 ACTUATORS = ["wheel_right", "wheel_left", "arm_joint1", "arm_joint2"]
-
-
-def _clock(sec: int, nanosec: int) -> bytes:
-    msg = Clock()
-    msg.clock.sec, msg.clock.nanosec = sec, nanosec
-    return serialize_message(msg)
 
 
 def test_stamp_ok_edges():
     assert stamp_ok(0, 0) and stamp_ok(2**31 - 1, 999_999_999)
     assert not stamp_ok(-1, 0) and not stamp_ok(0, 1_000_000_000) and not stamp_ok(5, -1)
-
-
-@given(st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1))
-@settings(max_examples=200, deadline=None)
-def test_read_clock_ns_agrees_with_rclpy_and_refuses_non_times(sec, nanosec):
-    """Any stamp rclpy can serialize is read back exactly, or refused as clock_bad_stamp when it is no time."""
-    got = read_clock_ns(_clock(sec, nanosec))
-    if sec >= 0 and nanosec < 1_000_000_000:
-        assert got == sec * 1_000_000_000 + nanosec
-    else:
-        assert got is Reason.CLOCK_BAD_STAMP
-
-
-@pytest.mark.parametrize("raw", [b"", b"\x00\x01\x00\x00\x07\x00", b"\x00\x01\x00\x00" + bytes(9),
-                                 b"\x01\x01\x00\x00" + bytes(8), bytes(100)])
-def test_read_clock_ns_refuses_malformed_payloads(raw):
-    assert read_clock_ns(raw) is Reason.CLOCK_MALFORMED
-
-
-def test_read_clock_ns_big_endian():
-    assert read_clock_ns(b"\x00\x00\x00\x00" + struct.pack(">iI", 3, 5)) == 3_000_000_005
 
 
 def test_log_due_doubles():

@@ -1,4 +1,5 @@
-"""Bag writing without DDS: BagWriter round trips, its start-up refusals, the sim-time stamper, the CDR readers."""
+"""Bag writing without DDS: BagWriter round trips, its start-up refusals, the sim-time stamper (the CDR readers
+the analysis uses: test_wire.py)."""
 
 import numpy as np
 import pytest
@@ -9,8 +10,6 @@ from wmm_control.bag.errors import BagError
 from wmm_control.bag.reader import read_metadata
 from wmm_control.bag.topics import STACK_TOPICS
 from wmm_control.bag.writer import BagWriter, SimClockStamper
-from wmm_control.wire import cdr
-from wmm_control.wire.clock import read_clock_ns
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 Time = TS.types["builtin_interfaces/msg/Time"]
@@ -100,35 +99,3 @@ def test_stamper_never_gives_time_zero_to_a_late_joiner():
     s3 = SimClockStamper()
     assert s3.stamp(1, "x") == [] and s3.flush(before_src_ns=100) == [] and s3.pending == 1
     assert s3.flush() == [(None, "x")]
-
-
-def test_read_clock_ns_reads_cdr_in_place():
-    """The one /clock reader (the recorder's, the bag reader's) agrees with rosbags for little and big endian CDR."""
-    for little in (True, False):
-        raw = bytes(TS.serialize_cdr(Clock(Time(12, 345_678_901)), "rosgraph_msgs/msg/Clock", little_endian=little))
-        assert read_clock_ns(raw) == 12_345_678_901
-
-
-@pytest.mark.parametrize("little", [True, False])
-def test_cdr_readers_match_rosbags(little):
-    """The analysis' fast JointState/Odometry readers return what rosbags' deserializer returns (odd name
-    lengths exercise the alignment, the name cache a repeated and a changed name block)."""
-    cache = cdr.JointStateNames()
-    for names in (["a", "bb", "ccc"], ["a", "bb", "ccc"], ["y/x_R", "e/arm_joint1"]):
-        n = len(names)
-        msg = joint_state(1_500_000_001, names, np.arange(n) * 0.5, np.arange(n) - 1.0, np.arange(n) * 2.0, "odd_")
-        raw = bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/JointState", little_endian=little))
-        t, nm, p, v, e = cdr.joint_state(raw, cache)
-        assert (t, list(nm)) == (1_500_000_001, names)
-        assert np.array_equal(p, msg.position) and np.array_equal(v, msg.velocity) and np.array_equal(e, msg.effort)
-    Odometry = TS.types["nav_msgs/msg/Odometry"]
-    m = TS.types["geometry_msgs/msg/PoseWithCovariance"]
-    pose = TS.types["geometry_msgs/msg/Pose"](TS.types["geometry_msgs/msg/Point"](1.0, 2.0, 0.3),
-                                              TS.types["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.6, 0.8))
-    tw = TS.types["geometry_msgs/msg/Twist"](TS.types["geometry_msgs/msg/Vector3"](0.5, -0.1, 0.0),
-                                            TS.types["geometry_msgs/msg/Vector3"](0.0, 0.0, 0.25))
-    od = Odometry(Header(Time(3, 4), "odom"), "base_link_", m(pose, np.arange(36.0)),
-                  TS.types["geometry_msgs/msg/TwistWithCovariance"](tw, np.zeros(36)))
-    t, p, w = cdr.odometry(bytes(TS.serialize_cdr(od, "nav_msgs/msg/Odometry", little_endian=little)))
-    assert t == 3_000_000_004
-    assert p.tolist() == [1.0, 2.0, 0.3, 0.0, 0.0, 0.6, 0.8] and w.tolist() == [0.5, -0.1, 0.0, 0.0, 0.0, 0.25]

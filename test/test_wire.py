@@ -189,6 +189,37 @@ def test_bag_readers_and_node_readers_agree(little):
         assert cdr.JointStateReader().read(js)[:3] == (9, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0))
 
 
+def _bag_joint_state(t_ns, names, pos, vel, eff, frame):
+    T = TS.types
+    return T["sensor_msgs/msg/JointState"](T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](*divmod(t_ns, 10**9)),
+                                                                   frame), list(names), pos, vel, eff)
+
+
+@pytest.mark.parametrize("little", [True, False])
+def test_cdr_readers_match_rosbags(little):
+    """The analysis' fast JointState/Odometry readers return what rosbags' deserializer returns (odd name
+    lengths exercise the alignment, the name cache a repeated and a changed name block)."""
+    cache = cdr.JointStateNames()
+    for names in (["a", "bb", "ccc"], ["a", "bb", "ccc"], ["y/x_R", "e/arm_joint1"]):
+        n = len(names)
+        msg = _bag_joint_state(1_500_000_001, names, np.arange(n) * 0.5, np.arange(n) - 1.0, np.arange(n) * 2.0, "odd_")
+        raw = bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/JointState", little_endian=little))
+        t, nm, p, v, e = cdr.joint_state(raw, cache)
+        assert (t, list(nm)) == (1_500_000_001, names)
+        assert np.array_equal(p, msg.position) and np.array_equal(v, msg.velocity) and np.array_equal(e, msg.effort)
+    Odometry = TS.types["nav_msgs/msg/Odometry"]
+    m = TS.types["geometry_msgs/msg/PoseWithCovariance"]
+    pose = TS.types["geometry_msgs/msg/Pose"](TS.types["geometry_msgs/msg/Point"](1.0, 2.0, 0.3),
+                                              TS.types["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.6, 0.8))
+    tw = TS.types["geometry_msgs/msg/Twist"](TS.types["geometry_msgs/msg/Vector3"](0.5, -0.1, 0.0),
+                                            TS.types["geometry_msgs/msg/Vector3"](0.0, 0.0, 0.25))
+    od = Odometry(TS.types["std_msgs/msg/Header"](TS.types["builtin_interfaces/msg/Time"](3, 4), "odom"), "base_link_", m(pose, np.arange(36.0)),
+                  TS.types["geometry_msgs/msg/TwistWithCovariance"](tw, np.zeros(36)))
+    t, p, w = cdr.odometry(bytes(TS.serialize_cdr(od, "nav_msgs/msg/Odometry", little_endian=little)))
+    assert t == 3_000_000_004
+    assert p.tolist() == [1.0, 2.0, 0.3, 0.0, 0.0, 0.6, 0.8] and w.tolist() == [0.5, -0.1, 0.0, 0.0, 0.0, 0.25]
+
+
 # -- commands and internals -----------------------------------------------------------------------------------
 
 def test_command_encoders_are_what_rclpy_reads_and_the_decoders_read_rclpy():

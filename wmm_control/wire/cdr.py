@@ -58,6 +58,18 @@ def _skip_string(buf, off: int, e: str) -> int:
     return end
 
 
+def _double_seq(buf, off: int, e: str) -> tuple[int, int]:
+    """(offset of the data, count) of the float64 sequence whose count is at (or aligned after) ``off``."""
+    off = _align(off, 4)
+    (n,) = struct.unpack_from(e + "I", buf, off)
+    off += 4
+    if n:
+        off = _align(off, 8)
+    if off + 8 * n > len(buf):
+        raise CdrError("sequence runs past the end")
+    return off, n
+
+
 # -- nav_msgs/Odometry ----------------------------------------------------------------------------------------
 
 def _odometry_layout(buf) -> tuple[str, int, int, int]:
@@ -130,13 +142,7 @@ def _joint_state_layout(buf, cache: JointStateNames | None = None):
         names_end = off
         seqs = []
         for _ in range(3):  # position, velocity, effort
-            off = _align(off, 4)
-            (n,) = struct.unpack_from(e + "I", buf, off)
-            off += 4
-            if n:
-                off = _align(off, 8)
-            if off + 8 * n > len(buf):
-                raise CdrError("sequence runs past the end")
+            off, n = _double_seq(buf, off, e)
             seqs.append((off, n))
             off += 8 * n
     except struct.error as err:
@@ -262,13 +268,7 @@ def read_float64_array(buf) -> np.ndarray:
         for _ in range(ndim):
             off = _skip_string(buf, off, e)  # label
             off = _align(off, 4) + 8  # size, stride
-        off = _align(off, 4) + 4  # data_offset
-        (n,) = struct.unpack_from(e + "I", buf, off)
-        off += 4
-        if n:
-            off = _align(off, 8)
-        if off + 8 * n > len(buf):
-            raise CdrError("data runs past the end")
+        off, n = _double_seq(buf, _align(off, 4) + 4, e)  # after data_offset
     except struct.error as err:
         raise CdrError(f"truncated Float64MultiArray ({err})") from err
     return np.frombuffer(buf, dtype=e + "f8", count=n, offset=off)

@@ -15,8 +15,9 @@ from wmm_control.model.description import load_description
 from wmm_control.model.robot import build_robot
 from wmm_control.wire import cdr
 from wmm_control.nodes.reference_msgs import read_reference, reference_message
-from wmm_control.wire import (CommandDecoder, CommandEncoder, InternalsEncoder, JointCommandDecoder, JointCommandEncoder,
-                              StateDecoder, StateEncoder, actuator_order, internal_names, joint_names)
+from wmm_control.wire import (CommandDecoder, CommandEncoder, InternalsEncoder, JointCommandDecoder,
+                              JointCommandEncoder, StateDecoder, StateEncoder, actuator_order, internal_names,
+                              joint_names)
 from wmm_control.nodes.preview import PreviewWindow, hermite5
 from wmm_control.errors import ConfigError
 

@@ -1,5 +1,6 @@
 """The protocol's rules (wmm_control.protocol) on their own, and the stamped-command codec against rclpy's
-serializer: stamps (the /clock reader is test_wire.py), partner pairing by sequence numbers, the lockstep answer check."""
+serializer: stamps (the /clock reader: test_wire.py), partner pairing by sequence numbers, the lockstep answer
+check."""
 
 from __future__ import annotations
 

@@ -62,8 +62,8 @@ def _rosbags_msg(msgtype: str, **fields):
                           *(np.asarray(fields.get(k, []), dtype=float) for k in ("position", "velocity", "effort")))
     if msgtype == "nav_msgs/msg/Odometry":
         x, y, yaw = fields["pose"]
-        pose = T["geometry_msgs/msg/Pose"](T["geometry_msgs/msg/Point"](x, y, 0.3),
-                                           T["geometry_msgs/msg/Quaternion"](0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+        orientation = T["geometry_msgs/msg/Quaternion"](0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+        pose = T["geometry_msgs/msg/Pose"](T["geometry_msgs/msg/Point"](x, y, 0.3), orientation)
         ux, uy, wz = fields["twist"]
         twist = T["geometry_msgs/msg/Twist"](T["geometry_msgs/msg/Vector3"](ux, uy, 0.0),
                                              T["geometry_msgs/msg/Vector3"](0.0, 0.0, wz))
@@ -164,7 +164,8 @@ def test_state_decoder_endianness():
         js = _rosbags("sensor_msgs/msg/JointState", little=True, t_ns=t_ns, name=names,
                       position=[0.0, 0.0, 0.2, 0.3], velocity=[0.0, 0.0, 0.1, -0.1])
         assert dec.read_joint_states(js) is None
-        assert dec.read_odom(_rosbags("nav_msgs/msg/Odometry", little=little, t_ns=t_ns, pose=pose, twist=twist)) is None
+        odom = _rosbags("nav_msgs/msg/Odometry", little=little, t_ns=t_ns, pose=pose, twist=twist)
+        assert dec.read_odom(odom) is None
         states.append([a.copy() for a in dec.state()])
     assert all(np.array_equal(a, b) for a, b in zip(*states))
     be = _rosbags("sensor_msgs/msg/JointState", little=False, t_ns=t_ns, name=names, position=[0.0] * 4,
@@ -191,8 +192,8 @@ def test_bag_readers_and_node_readers_agree(little):
 
 def _bag_joint_state(t_ns, names, pos, vel, eff, frame):
     T = TS.types
-    return T["sensor_msgs/msg/JointState"](T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](*divmod(t_ns, 10**9)),
-                                                                   frame), list(names), pos, vel, eff)
+    header = T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](*divmod(t_ns, 10**9)), frame)
+    return T["sensor_msgs/msg/JointState"](header, list(names), pos, vel, eff)
 
 
 @pytest.mark.parametrize("little", [True, False])
@@ -213,7 +214,8 @@ def test_cdr_readers_match_rosbags(little):
                                               TS.types["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.6, 0.8))
     tw = TS.types["geometry_msgs/msg/Twist"](TS.types["geometry_msgs/msg/Vector3"](0.5, -0.1, 0.0),
                                             TS.types["geometry_msgs/msg/Vector3"](0.0, 0.0, 0.25))
-    od = Odometry(TS.types["std_msgs/msg/Header"](TS.types["builtin_interfaces/msg/Time"](3, 4), "odom"), "base_link_", m(pose, np.arange(36.0)),
+    header = TS.types["std_msgs/msg/Header"](TS.types["builtin_interfaces/msg/Time"](3, 4), "odom")
+    od = Odometry(header, "base_link_", m(pose, np.arange(36.0)),
                   TS.types["geometry_msgs/msg/TwistWithCovariance"](tw, np.zeros(36)))
     t, p, w = cdr.odometry(bytes(TS.serialize_cdr(od, "nav_msgs/msg/Odometry", little_endian=little)))
     assert t == 3_000_000_004

@@ -16,8 +16,8 @@ keeps only ``depth`` unacknowledged samples, so the recorded streams are publish
 """
 
 __all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
-           "MARKERS", "CLOCK_ABS", "JOINT_STATES_ABS", "ODOM_ABS", "REFERENCE_ABS", "COMMANDS_ABS", "JOINT_COMMANDS_ABS",
-           "INTERNALS_ABS", "DIAGNOSTICS_ABS", "MARKERS_ABS", "SIM_STREAMS", "STACK_STREAMS", "RECORDED_DEPTH",
+           "MARKERS", "CLOCK_ABS", "JOINT_STATES_ABS", "ODOM_ABS", "REFERENCE_ABS", "COMMANDS_ABS",
+           "JOINT_COMMANDS_ABS", "INTERNALS_ABS", "DIAGNOSTICS_ABS", "MARKERS_ABS", "SIM_STREAMS", "STACK_STREAMS", "RECORDED_DEPTH",
            "publish_every", "canonical"]
 
 CLOCK = "/clock"

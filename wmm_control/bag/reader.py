@@ -277,9 +277,8 @@ def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
     if not stamps and not refused:
         topic = COMMANDS_ABS
         order = _array_order(scn, actuators)
-        ts = jazzy_typestore()
-        for conn, t_ns, raw in _messages(reader, COMMANDS_ABS):
-            data = np.asarray(ts.deserialize_cdr(raw, conn.msgtype).data, dtype=float)
+        for _, t_ns, raw in _messages(reader, COMMANDS_ABS):
+            data = np.array(cdr.read_float64_array(raw), dtype=float)
             if order is None or len(data) != len(order) or not np.all(np.isfinite(data)):
                 refused += 1
                 continue

@@ -105,7 +105,8 @@ def build_timeseries(run, st: Streams) -> None:
     _loop_notes(run, st, al, state_ns, tick_ns)
     failures = float(tick_vals[-1, col["law_failures"]]) if "law_failures" in col else 0.0  # the controller's count
     if math.isfinite(failures) and failures > 0:  # (bags recorded before the counter do not carry it)
-        run.notes.append(f"{INTERNALS_ABS}: the controller counted {failures:.0f} law failures (ticks with a non-finite "
+        run.notes.append(f"{INTERNALS_ABS}: the controller counted {failures:.0f} law failures (ticks with a "
+                         "non-finite "
                          "τ_cmd, answered with zero effort) by its last tick of the run")
 
     rows = al.tick >= 0  # from the state of the first law tick on
@@ -143,11 +144,13 @@ def build_timeseries(run, st: Streams) -> None:
 def _loop_notes(run, st: Streams, al, state_ns: np.ndarray, tick_ns: np.ndarray) -> None:
     n = len(state_ns)
     if st.js_conflicts:
-        run.notes.append(f"{JOINT_STATES_ABS}: {st.js_conflicts} stamps carry two different states (the sim was reset?): "
+        run.notes.append(f"{JOINT_STATES_ABS}: {st.js_conflicts} stamps carry two different states (the sim was "
+                         "reset?): "
                          "the last one recorded is used")
     before = int(np.sum(al.tick < 0))
     if before:
-        run.notes.append(f"{JOINT_STATES_ABS}: {before} of {n} states before the first law tick: not in the time series")
+        run.notes.append(f"{JOINT_STATES_ABS}: {before} of {n} states before the first law tick: not in the time "
+                         "series")
     held = int(np.sum(al.held))
     if held:
         run.notes.append(f"{INTERNALS_ABS}: the law did not run on {held} of {n} states: their tracking signals are "

@@ -26,6 +26,7 @@ from wmm_control.outputs import check_out_dir, make_dir, staged, write_file
 from wmm_control.scenario import nest
 from wmm_control.tools import scenario_overrides
 from wmm_control.tools.stack import START_ORDER, NodeProcess, child_environment, executable, stop_all
+from wmm_control.topics import INTERNALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS
 
 __all__ = ["add_arguments", "main", "DEFAULT_CONFIG"]
 
@@ -255,12 +256,12 @@ def main(args: argparse.Namespace) -> int:
 
 def _report(run, out: Path, bag: Path, figures, wall: float, duration: float, steps: int) -> bool:
     counts = run.counts
-    lock = {t: counts.get(t, 0) for t in ("/joint_states", "/wmm_controller/joint_commands", "/wmm_controller/internals")}
+    lock = {t: counts.get(t, 0) for t in (JOINT_STATES_ABS, JOINT_COMMANDS_ABS, INTERNALS_ABS)}
     size = sum(f.stat().st_size for f in bag.iterdir() if f.is_file())
     if run.scenario.sim["mode"] == "lockstep":
         # one law tick per step; a state offered again (the controller slow to answer) repeats a state and its answer
-        ok = lock["/wmm_controller/internals"] == steps and all(n >= steps for n in lock.values())
-        again = lock["/joint_states"] - steps
+        ok = lock[INTERNALS_ABS] == steps and all(n >= steps for n in lock.values())
+        again = lock[JOINT_STATES_ABS] - steps
         print(f"\nlockstep: {steps} steps; " + ", ".join(f"{t} {n}" for t, n in lock.items())
               + (("  (one command per state" + (f", {again} re-offered)" if again else ")")) if ok else "  ← MISMATCH"))
     else:  # realtime: nobody waits for anybody, so no one-to-one count (the summary's "loop:" line has the counts)

@@ -29,7 +29,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from wmm_control import topics
 from wmm_control.nodes import qos
-from wmm_control.nodes.diagnostics import Counters
+from wmm_control.loop_stats import Counters
 from wmm_control.protocol import Partner, Reason
 from wmm_control.wire.clock import read_clock_ns
 

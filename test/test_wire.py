@@ -182,10 +182,13 @@ def test_bag_readers_and_node_readers_agree(little):
     assert (t_ns, names, pos.tolist(), vel.tolist(), eff.tolist()) == (9, ("a", "bcd", "ef"), [1, 2, 3], [4, 5, 6],
                                                                        [7, 8, 9])
     od = _rosbags("nav_msgs/msg/Odometry", little=little, t_ns=11, pose=(1.0, 2.0, 0.5), twist=(3.0, 4.0, 5.0))
-    t_bag, pose, twist = cdr.odometry(od)
-    t_node, vals = cdr.read_odometry(od)
-    assert t_bag == t_node == 11
-    assert vals == (pose[0], pose[1], pose[3], pose[4], pose[5], pose[6], twist[0], twist[1], twist[5])
+    assert cdr.odometry(od) == cdr.read_odometry(od) == (11, (1.0, 2.0, 0.0, 0.0, math.sin(0.25), math.cos(0.25),
+                                                             3.0, 4.0, 5.0))
+    bad = _rosbags("nav_msgs/msg/Odometry", little=little, t_ns=11, pose=(1.0, 2.0, 0.5), twist=(3.0, 4.0, 5.0))
+    bad = bad[:4] + struct.pack("<i" if little else ">i", -1) + bad[8:]  # a stamp that is no time
+    assert cdr.odometry(bad)[0] == -1_000_000_000 + 11
+    with pytest.raises(cdr.StampError):
+        cdr.read_odometry(bad)
     if little:
         assert cdr.JointStateReader().read(js)[:3] == (9, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0))
 
@@ -217,9 +220,8 @@ def test_cdr_readers_match_rosbags(little):
     header = TS.types["std_msgs/msg/Header"](TS.types["builtin_interfaces/msg/Time"](3, 4), "odom")
     od = Odometry(header, "base_link_", m(pose, np.arange(36.0)),
                   TS.types["geometry_msgs/msg/TwistWithCovariance"](tw, np.zeros(36)))
-    t, p, w = cdr.odometry(bytes(TS.serialize_cdr(od, "nav_msgs/msg/Odometry", little_endian=little)))
-    assert t == 3_000_000_004
-    assert p.tolist() == [1.0, 2.0, 0.3, 0.0, 0.0, 0.6, 0.8] and w.tolist() == [0.5, -0.1, 0.0, 0.0, 0.0, 0.25]
+    t, vals = cdr.odometry(bytes(TS.serialize_cdr(od, "nav_msgs/msg/Odometry", little_endian=little)))
+    assert (t, vals) == (3_000_000_004, (1.0, 2.0, 0.0, 0.0, 0.6, 0.8, 0.5, -0.1, 0.25))
 
 
 # -- commands and internals -----------------------------------------------------------------------------------

@@ -253,8 +253,8 @@ def _read_states(reader: Reader, st: Streams) -> None:
         st.js_names = list(nm)
         st.js[t_ns] = (nm, pos.copy(), vel.copy(), eff.copy())
     for _, _, raw in _messages(reader, ODOM_ABS):
-        t_ns, pose, twist = cdr.odometry(raw)
-        st.odom[t_ns] = (pose.copy(), twist.copy())
+        t_ns, vals = cdr.odometry(raw)
+        st.odom[t_ns] = vals
 
 
 def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:

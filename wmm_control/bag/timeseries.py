@@ -43,7 +43,7 @@ class Streams:
     js: dict = field(default_factory=dict)  # stamp [ns] → (names, position, velocity, effort) of /joint_states
     js_names: list[str] = field(default_factory=list)
     js_conflicts: int = 0  # stamps recorded with two different states (a reset of the sim)
-    odom: dict = field(default_factory=dict)  # stamp [ns] → (pose [x y z qx qy qz qw], twist [6]) of /odom
+    odom: dict = field(default_factory=dict)  # stamp [ns] → (x, y, qx, qy, qz, qw, u_x, u_y, φ̇) of /odom
     cmd_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # command stamps [ns]
     cmd_tau: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # τ per command, internals' actuator order
     cmd_topic: str = JOINT_COMMANDS_ABS
@@ -230,10 +230,9 @@ def _state(run, row_ns, st: Streams, desc) -> tuple[np.ndarray, np.ndarray]:
         pos_r, vel_r = (pos[idx], vel[idx]) if idx is not None and len(pos) == len(names) == len(vel) else \
             (nan_joints, nan_joints)
         if t_ns in odom:
-            pose, tw = odom[t_ns]
-            x, y, _, ox, oy, oz, ow = pose
+            x, y, ox, oy, oz, ow, ux, uy, wz = odom[t_ns]
             phi = continuous_heading(yaw(ox, oy, oz, ow), phi)
-            pose_r, twist_r = (x, y, phi), (tw[0], tw[1], tw[5])
+            pose_r, twist_r = (x, y, phi), (ux, uy, wz)
         else:
             no_odom += 1
             pose_r, twist_r = (np.nan,) * 3, (np.nan,) * 3

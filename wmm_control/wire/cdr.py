@@ -72,35 +72,29 @@ def _double_seq(buf, off: int, e: str) -> tuple[int, int]:
 
 # -- nav_msgs/Odometry ----------------------------------------------------------------------------------------
 
-def _odometry_layout(buf) -> tuple[str, int, int, int]:
-    """(endianness, stamp sec, nanosec, offset of pose.pose) of a serialized nav_msgs/Odometry."""
+def _recorded_ns(sec: int, nsec: int) -> int:
+    return sec * 1_000_000_000 + nsec
+
+
+def read_odometry(buf, stamp_ns=_stamp_ns) -> tuple[int, tuple[float, ...]]:
+    """(stamp [ns], (x, y, q_x, q_y, q_z, q_w, v_x, v_y, ω_z)) of a serialized nav_msgs/Odometry: the pose's
+    position x, y and orientation, the body twist's linear x, y and angular z. The stamp is checked
+    (StampError), unless ``stamp_ns`` says otherwise."""
     try:
         e = _endian(buf)
         sec, nsec = struct.unpack_from(e + "iI", buf, _HEAD)
         off = _skip_string(buf, _HEAD + 8, e)  # header.frame_id
         off = _align(_skip_string(buf, off, e), 8)  # child_frame_id
+        x, y, _, qx, qy, qz, qw = struct.unpack_from(e + "7d", buf, off)
+        vx, vy, _, _, _, wz = struct.unpack_from(e + "6d", buf, off + 8 * (7 + 36))  # after the pose covariance
     except struct.error as err:
         raise CdrError(f"truncated Odometry ({err})") from err
-    if off + 8 * (7 + 36 + 6) > len(buf):  # pose, its covariance, twist
-        raise CdrError("truncated Odometry (pose or twist runs past the end)")
-    return e, sec, nsec, off
+    return stamp_ns(sec, nsec), (x, y, qx, qy, qz, qw, vx, vy, wz)
 
 
-def read_odometry(buf) -> tuple[int, tuple[float, ...]]:
-    """(stamp [ns], (x, y, q_x, q_y, q_z, q_w, v_x, v_y, ω_z)) of a serialized nav_msgs/Odometry."""
-    e, sec, nsec, off = _odometry_layout(buf)
-    x, y, _, qx, qy, qz, qw = struct.unpack_from(e + "7d", buf, off)
-    vx, vy, _, _, _, wz = struct.unpack_from(e + "6d", buf, off + 8 * (7 + 36))
-    return _stamp_ns(sec, nsec), (x, y, qx, qy, qz, qw, vx, vy, wz)
-
-
-def odometry(buf) -> tuple[int, np.ndarray, np.ndarray]:
-    """The bag's read of a nav_msgs/Odometry: (stamp [ns], pose [x, y, z, qx, qy, qz, qw], twist [vx, vy, vz, wx,
-    wy, wz]), the arrays read-only views into ``buf``; the stamp as recorded (not checked)."""
-    e, sec, nsec, off = _odometry_layout(buf)
-    pose = np.frombuffer(buf, dtype=e + "f8", count=7, offset=off)
-    twist = np.frombuffer(buf, dtype=e + "f8", count=6, offset=off + 8 * (7 + 36))  # after the pose covariance
-    return sec * 1_000_000_000 + nsec, pose, twist
+def odometry(buf) -> tuple[int, tuple[float, ...]]:
+    """The bag's read of a nav_msgs/Odometry: :func:`read_odometry` with the stamp as recorded (not checked)."""
+    return read_odometry(buf, _recorded_ns)
 
 
 # -- sensor_msgs/JointState -----------------------------------------------------------------------------------
@@ -158,7 +152,7 @@ def joint_state(buf, cache: JointStateNames | None = None):
     e, sec, nsec, _, _, _, names, seqs = _joint_state_layout(buf, cache)
     dt = e + "f8"
     position, velocity, effort = (np.frombuffer(buf, dtype=dt, count=n, offset=off) for off, n in seqs)
-    return sec * 1_000_000_000 + nsec, names, position, velocity, effort
+    return _recorded_ns(sec, nsec), names, position, velocity, effort
 
 
 def _parse_joint_state(buf):

@@ -63,12 +63,12 @@ class StateMap:
         self.desc = desc
         self.m, self.s = desc.platform.m, desc.platform.s
         self.joints = list(desc.steer_joints) + list(desc.arm_joints)
-        self._A = _twist_matrix(desc, np.zeros(0)) if self.s == 0 else None
-        self._A_pinv = np.linalg.pinv(self._A) if self._A is not None else None
+        self.A_fixed = _twist_matrix(desc, np.zeros(0)) if self.s == 0 else None  # A when it has no γ
+        self._A_pinv = np.linalg.pinv(self.A_fixed) if self.A_fixed is not None else None
 
-    def body_twist(self, gamma: np.ndarray, eta: np.ndarray) -> np.ndarray:
-        """[u_x, u_y, φ̇] = A(γ) η (8): what /odom's twist carries."""
-        return (self._A if self._A is not None else _twist_matrix(self.desc, gamma)) @ eta
+    def twist_matrix(self, gamma: np.ndarray) -> np.ndarray:
+        """A(γ) = [Q(γ); b(γ)ᵀ] (3×m): the body twist [u_x, u_y, φ̇] = A η (8) that /odom carries."""
+        return self.A_fixed if self.A_fixed is not None else _twist_matrix(self.desc, gamma)
 
     def fill(self, q: np.ndarray, v: np.ndarray, pose_xy_phi, twist, joint_pos, joint_vel) -> None:
         """Write q = [x, y, φ, γ, q_r] and v = [η, γ̇, q̇_r] from (x, y, φ), the body twist [u_x, u_y, φ̇] and the
@@ -91,6 +91,7 @@ class StateEncoder:
         self.writer = StateWriter(names, frame_id="odom", child_frame_id="base_link")
         self._clock = ClockWriter()
         self._map = StateMap(desc)
+        self._A = self._map.A_fixed
         self._effort_index = np.array([names.index(j) for j in desc.actuator_joints])
         self.nw = len(desc.wheels)
         self.writer.pose[2] = float(desc.chassis_height)
@@ -117,7 +118,8 @@ class StateEncoder:
         pose = w.pose
         pose[0], pose[1] = q[0], q[1]
         pose[5], pose[6] = math.sin(half), math.cos(half)
-        u = self._map.body_twist(q[3:3 + s], v[:m])
+        A = self._A if self._A is not None else self._map.twist_matrix(q[3:3 + s])
+        u = A @ v[:m]
         tw = w.twist
         tw[0], tw[1], tw[5] = u[0], u[1], u[2]
         return bytes(w.js), bytes(w.odom)

@@ -42,6 +42,7 @@ import numpy as np
 from numba import njit
 
 from wmm_control.errors import ConfigError, ModelError, PlantError
+from wmm_control.model.loaded import LoadedRobot, load_robot
 from wmm_control.model.robot import build_robot
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.mujoco_model import MujocoIndex, TwistProjection, compile_model
@@ -62,16 +63,19 @@ class MujocoPlant:
     sim_params:
         The sim node's flat parameters (``dt``, ``physics_dt``, ``model.description``, ``q0``,
         ``limits.torque``, ``disturbance.*``, ``payload.mass``).
+    robot:
+        The robot file loaded already, used when it is the one ``model.description`` names (else it is loaded
+        here): the plant's MuJoCo model is a copy of its compiled model, its true model its Pinocchio model.
     """
 
     name = "mujoco"
 
-    def __init__(self, sim_params: dict):
+    def __init__(self, sim_params: dict, *, robot: LoadedRobot | None = None):
         import mujoco
 
         self._mj = mujoco
-        desc_path = sim_params["model.description"]
-        robot = build_robot(desc_path, [0.0] * _n_arm(desc_path))  # θ_d does not matter for the plant
+        loaded = load_robot(sim_params["model.description"], share=robot)
+        robot = build_robot(loaded, [0.0] * loaded.description.n)  # θ_d does not matter for the plant
         desc = robot.desc
         self.robot = robot
         self.dt = float(sim_params["dt"])
@@ -91,7 +95,7 @@ class MujocoPlant:
         if not self.payload_mass >= 0.0:
             raise ConfigError(f"payload.mass: expected >= 0 kg, got {self.payload_mass}")
 
-        self.model = compile_model(desc, physics_dt=self.physics_dt, payload_mass=self.payload_mass,
+        self.model = compile_model(loaded, physics_dt=self.physics_dt, payload_mass=self.payload_mass,
                                    tau_max=self.tau_max)
         self.data = mujoco.MjData(self.model)
         self.index = idx = MujocoIndex.build(self.model, desc)
@@ -144,7 +148,6 @@ class MujocoPlant:
         self._readout_args = (qpos, qvel, fq, fv, self._q_idx, self._v_idx, self._wheel_q_idx, self._wheel_geom,
                               self._wheel_int, self._q_buf, self._v_buf, self._angles_buf, self._slip)
         self._zero_p = np.zeros(p)
-        self._neg_tau_max = -self.tau_max
 
         self._warnings = self.data.warning.number  # a view: MuJoCo's warning counters
         self._settle()
@@ -229,13 +232,14 @@ class MujocoPlant:
 
     # -- stepping -----------------------------------------------------------------------------------
     def step(self, tau: np.ndarray) -> np.ndarray:
-        """Advance one dt under the saturated torque (zero-order hold); returns the torque applied."""
+        """Advance one dt under τ_a as given (zero-order hold; the one clip to ±tau_max is the caller's,
+        :meth:`wmm_sim.stepper.SimStepper.apply`); returns the torque applied."""
         mj, model, data = self._mj, self.model, self.data
         tau = np.asarray(tau, dtype=float)
         if tau.shape != self.tau_max.shape or not math.isfinite(sum(tau.tolist())):
             tau = self._zero_p  # never integrate a non-finite effort
         ctrl = self._ctrl
-        np.minimum(np.maximum(tau, self._neg_tau_max, out=ctrl), self.tau_max, out=ctrl)  # saturated, into ctrl
+        ctrl[:] = tau
         applied = ctrl.copy()
         if self.disturbance.enabled:
             k0, h = self._k * self.n_sub, self.physics_dt
@@ -349,7 +353,7 @@ class MujocoPlant:
         return self._gamma_maps(gamma)[1] @ self.disturbance(t, np.asarray(v, dtype=float))
 
     def acceleration(self, tau: np.ndarray, *, disturbance: bool = True) -> np.ndarray:
-        r"""MuJoCo's instantaneous v̇ [m/s², rad/s², …] at the current state under the saturated ``tau``
+        r"""MuJoCo's instantaneous v̇ [m/s², rad/s², …] at the current state under ``tau`` as given
         (and τ_da(t, v) if ``disturbance``), in the controller's coordinates; does not advance the state.
 
         From qacc: u̇ = Rᵀ p̈ − ω × u (body-frame acceleration of P_o), φ̈ ≈ (ω̇_y R₂₁ + ω̇_z R₂₂)/(R₂₁² + R₂₂²)
@@ -358,7 +362,7 @@ class MujocoPlant:
         """
         mj, model, data = self._mj, self.model, self.data
         ctrl, qfrc = data.ctrl.copy(), data.qfrc_applied.copy()
-        data.ctrl[:] = np.clip(np.asarray(tau, dtype=float), -self.tau_max, self.tau_max)
+        data.ctrl[:] = np.asarray(tau, dtype=float)
         data.qfrc_applied[:] = 0.0
         if disturbance and self.disturbance.enabled:
             data.qfrc_applied[self._act_v] = self.disturbance_forces(self.t, self.v)
@@ -398,12 +402,6 @@ class MujocoPlant:
         """Plant-specific entries of metrics.json: ``lateral_slip_rms`` (conventional wheels, sideways) and
         ``rolling_slip_rms`` (every wheel, along its heading) [m/s]."""
         return {"lateral_slip_rms": self.lateral_slip_rms(), "rolling_slip_rms": self.rolling_slip_rms()}
-
-
-def _n_arm(desc_path: str) -> int:
-    from wmm_control.model.description import load_description
-
-    return load_description(desc_path).n
 
 
 def _yaw_of(quat: np.ndarray) -> float:

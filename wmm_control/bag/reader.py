@@ -90,6 +90,7 @@ class BagRun:
     dt_s: float = 0.0  # the row period [s]
     duration_s: float = 0.0  # the span of the rows [s]: row slots × dt_s
     loop: dict = field(default_factory=dict)  # what the loop did (the metrics keys of the module docstring)
+    robot: object = None  # the sim's robot file, loaded once for the analysis (a LoadedRobot), None if it cannot be
 
     @property
     def name(self) -> str:
@@ -193,7 +194,8 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
     if scn is None:
         raise BagError(f"{path}: the bag carries no parameters (not recorded by wmm_recorder?): "
                        "give the scenario with --config FILE")
-    run = BagRun(path=path, scenario=scn, custom=custom, counts=counts, ts={}, outputs=[], actuators=[])
+    run = BagRun(path=path, scenario=scn, custom=custom, counts=counts, ts={}, outputs=[], actuators=[],
+                 robot=_load_robot(scn.sim))
     try:
         run.wall_s = float(custom["wmm.wall_s"]) if custom.get("wmm.wall_s") else None
         run.lost = json.loads(custom["wmm.lost"]) if custom.get("wmm.lost") else {}
@@ -202,7 +204,7 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
     try:
         with Reader(path) as reader:
             reader.wmm_namespace = ns  # (read by _messages)
-            streams = _read_streams(reader, scn)
+            streams = _read_streams(reader, scn, run.robot)
             run.extra_metrics = _read_extra_metrics(reader)
     except BagError:
         raise
@@ -212,7 +214,18 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
     return run
 
 
-def _read_streams(reader: Reader, scn: Scenario) -> Streams:
+def _load_robot(sim: dict):
+    """The sim's robot file, loaded (once, for the whole analysis), or None when it cannot be: the analysis goes
+    on without what it gives (the actuator limits, the joint roles)."""
+    from wmm_control.model.loaded import load_robot
+
+    try:
+        return load_robot(sim["model.description"])
+    except WmmError:
+        return None
+
+
+def _read_streams(reader: Reader, scn: Scenario, robot) -> Streams:
     st = Streams()
     _read_internals(reader, st)
     _read_states(reader, st)
@@ -220,7 +233,7 @@ def _read_streams(reader: Reader, scn: Scenario) -> Streams:
         t_ns = read_clock_ns(raw)
         if not isinstance(t_ns, Reason) and (st.clock_last_ns is None or t_ns > st.clock_last_ns):
             st.clock_last_ns = t_ns
-    _read_commands(reader, st, scn)
+    _read_commands(reader, st, scn, robot)
     return st
 
 
@@ -257,7 +270,7 @@ def _read_states(reader: Reader, st: Streams) -> None:
         st.odom[t_ns] = vals
 
 
-def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
+def _read_commands(reader: Reader, st: Streams, scn: Scenario, robot) -> None:
     """The commands the sim could have applied, as (stamp, τ in the internals' actuator order): the stamped
     ones (protocol v2), else the Float64MultiArray ones of an older bag (in the sim's actuator order)."""
     actuators = suffixes(st.tick_names, "tau/")
@@ -276,7 +289,7 @@ def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
     topic = JOINT_COMMANDS_ABS
     if not stamps and not refused:
         topic = COMMANDS_ABS
-        order = _array_order(scn, actuators)
+        order = _array_order(scn, actuators, robot)
         for _, t_ns, raw in _messages(reader, COMMANDS_ABS):
             data = np.array(cdr.read_float64_array(raw), dtype=float)
             if order is None or len(data) != len(order) or not np.all(np.isfinite(data)):
@@ -290,17 +303,14 @@ def _read_commands(reader: Reader, st: Streams, scn: Scenario) -> None:
     st.cmd_topic, st.cmd_refused = topic, refused
 
 
-def _array_order(scn: Scenario, actuators: list[str]) -> np.ndarray | None:
-    """Index into a Float64MultiArray command (the sim's ``actuators``, empty = robot file order) per actuator
-    of the internals; None when they are not the same names."""
+def _array_order(scn: Scenario, actuators: list[str], robot) -> np.ndarray | None:
+    """Index into a Float64MultiArray command (the sim's ``actuators``, empty = the order of ``robot``'s file) per
+    actuator of the internals; None when they are not the same names (or there is no robot to ask)."""
     sim_order = list(scn.sim.get("actuators") or ())
     if not sim_order:
-        from wmm_control.model.description import load_description
-
-        try:
-            sim_order = list(load_description(scn.sim["model.description"]).actuators)
-        except WmmError:
+        if robot is None:
             return None
+        sim_order = list(robot.description.actuators)
     if sorted(sim_order) != sorted(actuators):
         return None
     return np.array([sim_order.index(a) for a in actuators])

@@ -36,8 +36,9 @@ from trajectory_msgs.msg import JointTrajectory
 from wmm_control.control import make_controller
 from wmm_control.control.loop import ControlLoop, warm_up
 from wmm_control.errors import ConfigError
+from wmm_control.model.loaded import load_robot
 from wmm_control.model.robot import build_robot
-from wmm_control.nodes import qos
+from wmm_control.nodes import qos, rclpy_compat
 from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.nodes.graph import clock_error
 from wmm_control.nodes.reference_msgs import read_reference
@@ -80,15 +81,16 @@ class _Outbox:
 
 
 class ControllerNode(Node):
-    """The controller node (parameters: ``SCHEMAS['wmm_controller']``); ``robot``: a loaded robot description
-    instead of loading ``model.description`` (stack_node)."""
+    """The controller node (parameters: ``SCHEMAS['wmm_controller']``); ``robot``: a robot file loaded already
+    (stack_node), used when ``model.description`` names the same file."""
 
     def __init__(self, *, context=None, parameter_overrides=None, robot=None):
         super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides)
         default_use_sim_time(self)
         self.params = LiveParams(self, SCHEMAS[NODE_NAME], validate=self._validate, on_accepted=self._accept)
         P = self.params.values
-        self.nominal = build_robot(P["model.description"], P["model.theta_d"], P["model.nominal_scale"])
+        self.robot = load_robot(P["model.description"], share=robot)  # loaded once (stack_node: shared)
+        self.nominal = build_robot(self.robot, P["model.theta_d"], P["model.nominal_scale"])
         desc = self.nominal.desc
         self.outputs = self.nominal.outputs.output_names
         if P["outputs"] and list(P["outputs"]) != self.outputs:
@@ -130,7 +132,7 @@ class ControllerNode(Node):
                                  lambda m, i: loop.on_reference(m, _seq(i), self._now_ns), qos.REFERENCE_QOS, raw=True)
         if realtime:  # as ros2_control's controller manager: a CPU-bound neighbour cannot stall the loop for long
             set_realtime_priority(REALTIME_PRIORITY, self.get_logger(), all_threads=True)
-        if realtime and self._time_source.ros_time_is_active:
+        if realtime and rclpy_compat.sim_time_active(self):
             # the rate_hz timer on sim time, ticked as the state of its tick time arrives (nodes.slow_clock)
             self._sim_timer = SimTimeTimer(self, loop.period_ns, self._on_timer, callback_group=group,
                                            rejected=loop.rejected)
@@ -138,7 +140,7 @@ class ControllerNode(Node):
             hot.append(self._sim_timer.subscription)
         elif realtime:  # use_sim_time:=false: a wall-clock timer
             self.create_timer(1.0 / P["rate_hz"], self._on_timer)
-        elif self._time_source.ros_time_is_active:  # lockstep ticks on the state stamps, which also set the
+        elif rclpy_compat.sim_time_active(self):  # lockstep ticks on the state stamps, which also set the
             # node clock (it only stamps /diagnostics): no /clock subscription, no wake-up per step for it
             loop.on_state = StateClock(self, period_s=CLOCK_POLL_PERIOD_S).on_state
         self.hot_subscriptions = hot  # served by nodes.spin.HotLoop under `ros2 run`

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import time
 
-from wmm_control.nodes import qos
+from wmm_control import topics
 from wmm_control.nodes.graph import clock_error
 from wmm_control.protocol import START_SETTLE_S
 
-__all__ = ["StartGate"]
+__all__ = ["StartGate", "GIVE_WAY_CHECK_S"]
+
+GIVE_WAY_CHECK_S = 0.25  # [s, wall] until its first step, a sim looks this often for another /clock publisher
 
 
 class StartGate:
@@ -27,6 +29,7 @@ class StartGate:
         self.wait_controller = wait_controller
         self.wait_for_subscribers = list(wait_for_subscribers)
         self._ready_since: float | None = None
+        self._give_way_s = 0.0
         self.waiting_for = "start"
         self.clock_error = ""
 
@@ -37,19 +40,19 @@ class StartGate:
             if pub.get_subscription_count() < len(node.get_subscriptions_info_by_topic(topic)):
                 return f"DDS to match the subscribers of {topic}"
         if self.wait_controller:
-            pubs = node.get_publishers_info_by_topic(qos.JOINT_COMMANDS)
+            pubs = node.get_publishers_info_by_topic(topics.JOINT_COMMANDS)
             if not pubs:
-                return f"a controller publishing {qos.JOINT_COMMANDS}"
+                return f"a controller publishing {topics.JOINT_COMMANDS}"
             if self.commands.get_publisher_count() < len(pubs):
-                return f"DDS to match the publishers of {qos.JOINT_COMMANDS}"
+                return f"DDS to match the publishers of {topics.JOINT_COMMANDS}"
             # a controller: a publisher of joint_commands that also reads both state topics (others, e.g. a
             # stray `ros2 topic pub`, are not waited for: their commands are refused as foreign)
             readers = [{i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
-                       for topic in (qos.JOINT_STATES, qos.ODOM)]
+                       for topic in (topics.JOINT_STATES, topics.ODOM)]
             if not {i.node_name for i in pubs} & readers[0] & readers[1]:
-                return f"a node publishing {qos.JOINT_COMMANDS} to subscribe to {qos.JOINT_STATES} and {qos.ODOM}"
+                return f"a node publishing {topics.JOINT_COMMANDS} to subscribe to {topics.JOINT_STATES} and {topics.ODOM}"
         for name in self.wait_for_subscribers:
-            for topic in qos.STACK_STREAMS:
+            for topic in topics.STACK_STREAMS:
                 if name not in {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}:
                     return f"{name} to subscribe to {topic}"
         return ""
@@ -76,3 +79,13 @@ class StartGate:
             return missing
         self.waiting_for = ""
         return None
+
+    def give_way(self) -> bool:
+        """Until its first step (while the state of t = 0 waits for its answer): whether another sim has appeared on
+        the domain since the start (looked at every GIVE_WAY_CHECK_S); the sim then refuses to go on."""
+        now = time.monotonic()
+        if now - self._give_way_s < GIVE_WAY_CHECK_S:
+            return False
+        self._give_way_s = now
+        self.clock_error = clock_error(self.node)
+        return bool(self.clock_error)

@@ -19,6 +19,7 @@ from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
+from wmm_control import topics
 from wmm_control.nodes import qos
 from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.protocol import END_ACK_TIMEOUT_S, END_OF_RUN_STATUS, EndOfRun
@@ -36,10 +37,10 @@ class DdsSimOutbox:
     def __init__(self, node, desc, name: str) -> None:
         self.node, self.name = node, name
         self._encoder = StateEncoder(desc)
-        self.clock_pub = node.create_publisher(ClockMsg, qos.CLOCK, qos.CLOCK_QOS)
-        self.js_pub = node.create_publisher(JointState, qos.JOINT_STATES, qos.STATE_QOS)
-        self.odom_pub = node.create_publisher(Odometry, qos.ODOM, qos.STATE_QOS)
-        self.diag_pub = node.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+        self.clock_pub = node.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK_QOS)
+        self.js_pub = node.create_publisher(JointState, topics.JOINT_STATES, qos.STATE_QOS)
+        self.odom_pub = node.create_publisher(Odometry, topics.ODOM, qos.STATE_QOS)
+        self.diag_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
         self._announced = False
 
     # -- SimOutbox ----------------------------------------------------------------------------------------------
@@ -102,8 +103,8 @@ class DdsSimOutbox:
             return
         self._announced = True
         end = EndOfRun(stepper.mode, reason, stepper.last_state_ns,
-                       {canonical(qos.CLOCK): stepper.clock_seq, canonical(qos.JOINT_STATES): stepper.js_seq,
-                        canonical(qos.ODOM): stepper.js_seq})  # the root-namespace names, whatever the namespace
+                       {canonical(topics.CLOCK): stepper.clock_seq, canonical(topics.JOINT_STATES): stepper.js_seq,
+                        canonical(topics.ODOM): stepper.js_seq})  # the root-namespace names, whatever the namespace
         self.status(stepper.k * stepper.dt_ns, 0, reason, end.values(), name=END_OF_RUN_STATUS)
 
     @property

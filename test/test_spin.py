@@ -23,8 +23,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Int64
 from std_srvs.srv import Trigger
 
+from wmm_control import topics
 from wmm_control.nodes import qos, rclpy_compat
-from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock, clock_ns, follow_clock_slowly
+from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock, follow_clock_slowly
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, drain
 
 pytestmark = pytest.mark.timeout(60)
@@ -148,11 +149,6 @@ def _clock_bytes(t_ns: int) -> bytes:
     return serialize_message(ClockMsg(clock=TimeMsg(sec=sec, nanosec=nsec)))
 
 
-def test_clock_ns_reads_serialized_clock():
-    for t in (0, 1, 999_999_999, 1_000_000_000, 123_456_789_012):
-        assert clock_ns(_clock_bytes(t)) == t
-
-
 def test_sim_time_timer_ticks_once_per_period(context):
     node = rclpy.create_node("sim_timer_test", context=context,
                              parameter_overrides=[Parameter("use_sim_time", value=True)])
@@ -220,7 +216,7 @@ def test_slow_clock_sets_the_node_clock_from_polled_clock_messages(context):
         assert follow_clock_slowly(wall) is None  # no sim time: nothing to follow
         slow = follow_clock_slowly(node, period_s=3600.0)  # polled by hand here
         assert rclpy_compat.clock_subscription(node) is None  # rclpy's own /clock callback is gone
-        pub = node.create_publisher(ClockMsg, qos.CLOCK, qos.CLOCK_QOS)
+        pub = node.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK_QOS)
         for t in (3_000_000, 4_000_000):
             pub.publish(ClockMsg(clock=TimeMsg(sec=0, nanosec=t)))
         end = time.monotonic() + 5.0

@@ -40,11 +40,10 @@ import numpy as np
 from wmm_control.errors import PlantError
 from wmm_control.loop_stats import Counters, LoopStats
 from wmm_control.protocol import Partner, PendingState, Reason, log_due
-from wmm_control.nodes.messages import CommandDecoder, JointCommandDecoder  # (wire: once it lands)
+from wmm_control.wire import CommandDecoder, JointCommandDecoder
 from wmm_sim.fair_lock import FairLock
 
-__all__ = ["SimStepper", "SimOutbox", "StepObserver", "run_realtime", "APPLIED_SOURCES", "MAX_LAG_PERIODS",
-           "COMMAND_WINDOW",
+__all__ = ["SimStepper", "SimOutbox", "StepObserver", "run_realtime", "MAX_LAG_PERIODS", "COMMAND_WINDOW",
            "COMMAND_PARTNER_TIMEOUT_S", "STALL_REPORT_S", "OK", "WARN", "ERROR"]
 
 MAX_LAG_PERIODS = 5  # realtime: a step later than this many periods resynchronises the deadline
@@ -52,10 +51,6 @@ COMMAND_WINDOW = 64  # the partner's next sequence numbers a stamped command may
 COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is given up (a restarted one pairs)
 STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN in the report
 OK, WARN, ERROR = 0, 1, 2  # report levels (diagnostic_msgs/DiagnosticStatus' values)
-#: where the effort of a step came from: the answer to the state it starts from (lockstep: always); realtime, the
-#: newest command answering an older state (a missed period), an unstamped Float64MultiArray command, zero effort
-#: by the watchdog (the newest command older than command_timeout), or zero effort before any command
-APPLIED_SOURCES = ("answer", "late", "array", "watchdog", "none")
 
 
 class SimOutbox(Protocol):
@@ -72,7 +67,7 @@ class SimOutbox(Protocol):
 
     # optional: an outbox without it records no applied efforts (the headless runner logs them itself)
     def applied(self, t_ns: int, tau: np.ndarray, source: str) -> None:
-        """The effort applied over the step from t_ns (actuator order) and where it came from (APPLIED_SOURCES)."""
+        """The effort applied over the step from t_ns (actuator order) and where it came from (wmm_control.wire.APPLIED_SOURCES)."""
 
 
 class StepObserver(Protocol):

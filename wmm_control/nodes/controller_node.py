@@ -38,11 +38,12 @@ from wmm_control.control.loop import ControlLoop, warm_up
 from wmm_control.errors import ConfigError
 from wmm_control.model.loaded import load_robot
 from wmm_control.model.robot import build_robot
+from wmm_control import topics
 from wmm_control.nodes import qos, rclpy_compat
 from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.nodes.graph import clock_error
-from wmm_control.nodes.messages import (CommandEncoder, InternalsEncoder, JointCommandEncoder, StateDecoder,
-                                        actuator_order, read_reference)
+from wmm_control.nodes.reference_msgs import read_reference
+from wmm_control.wire import CommandEncoder, InternalsEncoder, JointCommandEncoder, StateDecoder, actuator_order
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
 from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock
 from wmm_control.nodes.spin import HotCallbackGroup, run_main, set_realtime_priority
@@ -105,11 +106,11 @@ class ControllerNode(Node):
         warm_up(self.ctrl, self.nominal, P["model.theta_d"], self.get_logger())
         self.mode = P["mode"]
         realtime = self.mode == "realtime"
-        cmd_pub = self.create_publisher(JointState, qos.JOINT_COMMANDS, qos.COMMAND_QOS)
-        array_pub = self.create_publisher(Float64MultiArray, qos.COMMANDS, qos.COMMAND_QOS) \
+        cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMANDS, qos.COMMAND_QOS)
+        array_pub = self.create_publisher(Float64MultiArray, topics.COMMANDS, qos.COMMAND_QOS) \
             if P["command_array"] else None
-        int_pub = self.create_publisher(JointState, qos.INTERNALS, qos.INTERNALS_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
+        int_pub = self.create_publisher(JointState, topics.INTERNALS, qos.INTERNALS_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
         outbox = _Outbox(cmd_pub, JointCommandEncoder(order, self.actuators), int_pub,
                          InternalsEncoder(self.outputs, self.actuators, self.ctrl.n_alpha, order),
                          array_pub, CommandEncoder(order) if array_pub is not None else None)
@@ -120,15 +121,15 @@ class ControllerNode(Node):
                                 log=self.get_logger())
         self._sim_timer: SimTimeTimer | None = None
         self.clock_error = ""
-        # raw: the state is read from the serialized bytes (wmm_control.nodes.messages), no message objects
+        # raw: the state is read from the serialized bytes (wmm_control.wire), no message objects
         group = HotCallbackGroup()
         state_qos = qos.STATE_READER_REALTIME_QOS if realtime else qos.STATE_QOS
         loop = self.loop
-        hot = [self.create_subscription(JointState, qos.JOINT_STATES, lambda m, i: loop.on_joint_states(m, _seq(i)),
+        hot = [self.create_subscription(JointState, topics.JOINT_STATES, lambda m, i: loop.on_joint_states(m, _seq(i)),
                                         state_qos, raw=True, callback_group=group),
-               self.create_subscription(Odometry, qos.ODOM, lambda m, i: loop.on_odom(m, _seq(i)), state_qos,
+               self.create_subscription(Odometry, topics.ODOM, lambda m, i: loop.on_odom(m, _seq(i)), state_qos,
                                         raw=True, callback_group=group)]
-        self.create_subscription(JointTrajectory, qos.REFERENCE,
+        self.create_subscription(JointTrajectory, topics.REFERENCE,
                                  lambda m, i: loop.on_reference(m, _seq(i), self._now_ns), qos.REFERENCE_QOS, raw=True)
         if realtime:  # as ros2_control's controller manager: a CPU-bound neighbour cannot stall the loop for long
             set_realtime_priority(REALTIME_PRIORITY, self.get_logger(), all_threads=True)

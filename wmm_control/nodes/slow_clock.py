@@ -26,11 +26,13 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from wmm_control import topics
 from wmm_control.loop_stats import Counters
 from wmm_control.nodes import qos, rclpy_compat
-from wmm_control.protocol import Partner, Reason, read_clock_ns
+from wmm_control.protocol import Partner, Reason
+from wmm_control.wire.clock import read_clock_ns
 
-__all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "StateClock", "clock_ns", "ClockReader",
+__all__ = ["follow_clock_slowly", "SlowClock", "SimTimeTimer", "StateClock", "ClockReader",
            "CLOCK_PARTNER_TIMEOUT_S"]
 
 CLOCK_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a /clock publisher silent this long is given up (the sim restarted)
@@ -49,16 +51,8 @@ class _NeverReady(CallbackGroup):
         pass
 
 
-def clock_ns(msg: bytes) -> int:
-    """rosgraph_msgs/Clock, serialized (CDR) → sim time [integer ns]; ValueError for anything else."""
-    t = read_clock_ns(msg)
-    if isinstance(t, Reason):
-        raise ValueError(f"not a sim time on /clock ({t})")
-    return t
-
-
 class ClockReader:
-    """/clock as a node accepts it: valid stamps only (:func:`~wmm_control.protocol.read_clock_ns`), from the one
+    """/clock as a node accepts it: valid stamps only (:func:`~wmm_control.wire.clock.read_clock_ns`), from the one
     publisher it paired with (:class:`~wmm_control.protocol.Partner`, any gap: the readers keep the newest
     sample only); refusals counted by reason in ``rejected`` (shared with the node's own counters)."""
 
@@ -98,7 +92,7 @@ class SlowClock:
         self._set_time = _take_over_clock(node)
         self.reader = ClockReader(rejected)
         self._newest: list[tuple[bytes, dict | None]] = []  # set by the callback if an executor serves it anyway
-        self._sub = node.create_subscription(ClockMsg, qos.CLOCK, self._on_clock, qos.CLOCK_READER_QOS,
+        self._sub = node.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, qos.CLOCK_READER_QOS,
                                              callback_group=_NeverReady(), raw=True)
         self._take = rclpy_compat.message_taker(self._sub)
         self._last_ns: int | None = None
@@ -167,7 +161,7 @@ class SimTimeTimer:
         self.skipped = 0  # ticks that fell between two firings (the timer fired late)
         self.reader = ClockReader(rejected)
         self.subscription = node.create_subscription(
-            ClockMsg, qos.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+            ClockMsg, topics.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
             raw=True, callback_group=callback_group)
 
     @property

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 
-from wmm_control.nodes import qos
+from wmm_control import topics
 from wmm_control.nodes.graph import clock_error
 from wmm_control.protocol import START_SETTLE_S
 
@@ -40,19 +40,19 @@ class StartGate:
             if pub.get_subscription_count() < len(node.get_subscriptions_info_by_topic(topic)):
                 return f"DDS to match the subscribers of {topic}"
         if self.wait_controller:
-            pubs = node.get_publishers_info_by_topic(qos.JOINT_COMMANDS)
+            pubs = node.get_publishers_info_by_topic(topics.JOINT_COMMANDS)
             if not pubs:
-                return f"a controller publishing {qos.JOINT_COMMANDS}"
+                return f"a controller publishing {topics.JOINT_COMMANDS}"
             if self.commands.get_publisher_count() < len(pubs):
-                return f"DDS to match the publishers of {qos.JOINT_COMMANDS}"
+                return f"DDS to match the publishers of {topics.JOINT_COMMANDS}"
             # a controller: a publisher of joint_commands that also reads both state topics (others, e.g. a
             # stray `ros2 topic pub`, are not waited for: their commands are refused as foreign)
             readers = [{i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
-                       for topic in (qos.JOINT_STATES, qos.ODOM)]
+                       for topic in (topics.JOINT_STATES, topics.ODOM)]
             if not {i.node_name for i in pubs} & readers[0] & readers[1]:
-                return f"a node publishing {qos.JOINT_COMMANDS} to subscribe to {qos.JOINT_STATES} and {qos.ODOM}"
+                return f"a node publishing {topics.JOINT_COMMANDS} to subscribe to {topics.JOINT_STATES} and {topics.ODOM}"
         for name in self.wait_for_subscribers:
-            for topic in qos.STACK_STREAMS:
+            for topic in topics.STACK_STREAMS:
                 if name not in {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}:
                     return f"{name} to subscribe to {topic}"
         return ""

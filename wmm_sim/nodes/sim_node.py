@@ -34,9 +34,10 @@ from std_srvs.srv import SetBool, Trigger
 
 from wmm_control.errors import ConfigError
 from wmm_control.model.loaded import load_robot
+from wmm_control import topics
 from wmm_control.nodes import qos
 from wmm_control.nodes.graph import clock_error
-from wmm_control.nodes.messages import actuator_order
+from wmm_control.wire import actuator_order
 from wmm_control.nodes.ros_params import LiveParams
 from wmm_control.nodes.spin import HotCallbackGroup, drain, run_main
 from wmm_control.params import SCHEMAS
@@ -88,9 +89,9 @@ class SimNode(Node):
             self.get_logger().warn(note)
         self.out = DdsSimOutbox(self, desc, NODE_NAME)
         self._cmd_group = HotCallbackGroup()
-        self._jcmd_sub = self.create_subscription(JointState, qos.JOINT_COMMANDS, self._on_joint_command,
+        self._jcmd_sub = self.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_joint_command,
                                                   qos.COMMAND_READER_QOS, raw=True, callback_group=self._cmd_group)
-        self._cmd_sub = self.create_subscription(Float64MultiArray, qos.COMMANDS, self._on_command,
+        self._cmd_sub = self.create_subscription(Float64MultiArray, topics.COMMANDS, self._on_command,
                                                  qos.COMMAND_READER_QOS, raw=True, callback_group=self._cmd_group)
         steps = int(round(P["duration"] / plant.dt)) if P["duration"] > 0 else None
         self.stepper = SimStepper(plant, mode=self.mode, steps=steps, outbox=self.out, actuators=list(desc.actuators),
@@ -116,8 +117,8 @@ class SimNode(Node):
         self.create_service(SetBool, "~/pause", self._locked(self._on_pause))
         self.create_service(Trigger, "~/step", self._locked(self._on_step))
         self.create_service(Trigger, "~/reset", self._locked(self._on_reset))
-        self.gate = StartGate(self, {qos.CLOCK: self.out.clock_pub, qos.JOINT_STATES: self.out.js_pub,
-                                     qos.ODOM: self.out.odom_pub}, self._jcmd_sub,
+        self.gate = StartGate(self, {topics.CLOCK: self.out.clock_pub, topics.JOINT_STATES: self.out.js_pub,
+                                     topics.ODOM: self.out.odom_pub}, self._jcmd_sub,
                               wait_controller=self.mode == "lockstep" or P["wait_for_controller"],
                               wait_for_subscribers=P["wait_for_subscribers"])
         self.finished = Future()

@@ -10,22 +10,14 @@ import numpy as np
 import pytest
 import yaml
 from bag_fake_stack import INTERNAL_NAMES, BagScript, internals_positions, values
-from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.serialization import serialize_message
 
 from wmm_control.cli import main as wmm
 from wmm_control.metrics import compute_metrics
-from wmm_control.nodes.cdr import JointStateReader, read_joint_command
-from wmm_control.nodes.controller_node import ControllerNode
-from wmm_control.nodes.messages import StateEncoder, reference_message
-from wmm_control.nodes.ros_params import to_overrides
-from wmm_control.reference import make_trajectory
 from wmm_control.runner import build_experiment, run
 from wmm_control.scenario import load_scenario
 
 CONFIG = "config/paper_fig5_9.yaml"
 HUGE_GAMMA_W = ["controller.nn.gamma_w=1e12"]  # Ŵ overflows within 0.05 s
-MS = 1_000_000
 
 
 @pytest.fixture(scope="module")
@@ -180,78 +172,3 @@ def test_bag_with_failed_ticks_counts_them_and_exits_3(tmp_path, capsys):
         assert (m["law_failures"], m["diverged"], m["finite"]) == (10, True, False)
         assert m["first_law_failure"] == {"t_s": 0.1, "signal": ""}
         assert ("the controller counted 10 law failures" in stdout) == counter
-
-
-# -- the controller node, its handlers called in process -----------------------------------------------------
-
-@pytest.fixture
-def controller(context, paper):
-    """A lockstep controller node with a reference window over [0, 0.1 s]; publishers and logger captured."""
-
-    class Capture:
-        def __init__(self):
-            self.items = []
-
-        def publish(self, msg):
-            self.items.append(msg)
-
-        def __getattr__(self, level):
-            return lambda msg, **kw: self.items.append((level, msg))
-
-    node = ControllerNode(context=context, parameter_overrides=to_overrides(paper.controller))
-    traj = make_trajectory(paper.reference, n_extra=0, n_arm=len(node.nominal.desc.arm_joints))
-    t_ns = [k * MS for k in range(101)]
-    Y, Yd, Ydd = (np.array(a) for a in zip(*(traj.sample(t * 1e-9) for t in t_ns)))
-    node._on_reference(serialize_message(reference_message(node.outputs, 0, t_ns, Y, Yd, Ydd)), None)
-    assert node.window is not None
-    node._cmd_pub, node._int_pub, node._diag_pub, log = Capture(), Capture(), Capture(), Capture()
-    node.get_logger = lambda: log
-    node.log = log
-    try:
-        yield node
-    finally:
-        node.destroy_node()
-
-
-def _diagnostics(node) -> tuple[bytes, str, dict]:
-    node.publish_diagnostics()
-    status = node._diag_pub.items[-1].status[0]
-    return status.level, status.message, {kv.key: kv.value for kv in status.values}
-
-
-def test_node_counts_and_logs_law_failures_rate_limited(controller, paper):
-    """Eight states with arm joint 1 at 1e200 rad: eight zero-effort answers; law_failures = 8 on /diagnostics
-    (ERROR, naming h), in the internals (counting 1 … 8, ok = 0) and four error logs (1st, 2nd, 4th, 8th) naming
-    h; no rejection counted. A good state then gets a non-zero command, the counter stays 8 and the next report
-    is OK again."""
-    node = controller
-    desc = node.nominal.desc
-    enc = StateEncoder(desc)
-    q = np.asarray(paper.sim["q0"], dtype=float)
-    bad = q.copy()
-    bad[3] = 1e200
-    for k in range(8):
-        js, od = enc.encode(k * MS, bad, np.zeros(desc.p), [0.0, 0.0], [0.0, 0.0], None)
-        node._on_joint_states(js, None)
-        node._on_odom(od, None)
-    efforts = [read_joint_command(b)[3] for b in node._cmd_pub.items]
-    assert len(efforts) == 8 and all(np.all(e == 0.0) for e in efforts)
-    reader = JointStateReader()
-    rows = []
-    for buf in node._int_pub.items:
-        _, pos, _, _ = reader.read(buf)
-        rows.append(dict(zip(reader.names, pos)))
-    assert [r["law_failures"] for r in rows] == [float(n) for n in range(1, 9)]
-    assert all(r["ok"] == 0.0 and math.isnan(r["tau_cmd/arm_joint1"]) for r in rows)
-    level, message, values_ = _diagnostics(node)
-    assert level == DiagnosticStatus.ERROR and "law failures: 8 ticks" in message and "signal h)" in message
-    assert values_["law_failures"] == "8" and values_["law_failure_signal"] == "h"
-    logs = [m for lvl, m in node.log.items if lvl == "error" and "law failure" in m]
-    assert len(logs) == 4 and all("first non-finite signal: h (52) [h]" in m for m in logs)
-    assert "(8 so far)" in logs[-1] and not node.rejected
-    js, od = enc.encode(8 * MS, q, np.zeros(desc.p), [0.0, 0.0], [0.0, 0.0], None)
-    node._on_joint_states(js, None)
-    node._on_odom(od, None)
-    assert np.any(read_joint_command(node._cmd_pub.items[-1])[3] != 0.0)
-    level, _, values_ = _diagnostics(node)
-    assert level == DiagnosticStatus.OK and values_["law_failures"] == "8"

@@ -119,10 +119,10 @@ def test_heading_is_unwrapped_across_pi_and_restarts_after_reset(robot):
     got = []
     for k, phi in enumerate(phis):
         assert dec.read_odom(odom_bytes(k * 10**6, 0.0, 0.0, phi)) is None
-        got.append(dec._odom_vals[2])
+        got.append(dec.state()[0][2])  # q = [x, y, φ, …]
     assert np.max(np.abs(np.array(got) - phis)) < 1e-12
     dec.read_odom(odom_bytes(0, 0.0, 0.0, 0.1))  # t back to 0: the history is forgotten
-    assert dec._odom_vals[2] == pytest.approx(0.1)
+    assert dec.state()[0][2] == pytest.approx(0.1)
 
 
 def test_malformed_and_nonfinite_state_messages_are_rejected_with_reasons(robot):

@@ -19,7 +19,7 @@ import threading
 
 import numpy as np
 import pytest
-from core_fakes import (MS, FakeClock, FakeLog, RecordingPlant, SimOutboxRecorder, array_command, echo,
+from core_fakes import (FakeClock, FakeLog, RecordingPlant, SimOutboxRecorder, array_command, echo,
                         joint_command)
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -227,5 +228,31 @@ def test_realtime_internals_every_nth_tick(context):
         sim.spin_until(lambda: False, 0.1)
         assert sim.stamps == [k * MS for k in range(10)] and sim.controller.ticks == 10
         assert internals == [0, 3 * MS, 6 * MS, 9 * MS]
+    finally:
+        sim.close()
+
+
+def test_diagnostics_carry_the_loops_report_and_refusals(context):
+    """Over DDS: three states with arm joint 1 at 1e200 rad (law failures, naming h) and one with a NaN twist
+    (refused): the controller's /diagnostics status is the loop's report — ERROR, law_failures 3, the signal, and
+    rejected/odom_nonfinite 1."""
+    sim = ScriptedSim(context)
+    reports = []
+    sim.node.create_subscription(DiagnosticArray, qos.DIAGNOSTICS, lambda m: reports.extend(
+        s for s in m.status if s.hardware_id == "wmm_controller"), qos.DIAGNOSTICS_QOS)
+    try:
+        bad = sim.q0.copy()
+        bad[3] = 1e200
+        for k in range(3):
+            sim.send(k * MS, q=bad)
+        sim.send(3 * MS, odom=bad_odom(3 * MS, vx=math.nan))
+        assert sim.spin_until(lambda: len(sim.commands) == 4)
+        sim.controller.publish_diagnostics()
+        assert sim.spin_until(lambda: reports)
+        status = reports[-1]
+        values = {kv.key: kv.value for kv in status.values}
+        assert status.level == DiagnosticStatus.ERROR and status.message.startswith("law failures: 3 ticks")
+        assert values["law_failures"] == "3" and values["law_failure_signal"] == "h"
+        assert values["rejected/odom_nonfinite"] == "1" and values["ticks"] == "3" and values["mode"] == "lockstep"
     finally:
         sim.close()

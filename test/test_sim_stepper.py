@@ -403,7 +403,8 @@ def test_a_lockstep_answer_is_applied_clipped(rig):
     assert np.array_equal(r.plant.applied[-1], [2.0, -2.0, 1.0, -2.0])
 
 
-@settings(max_examples=200, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=200, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(tau=st.lists(ANY_FLOAT, min_size=0, max_size=6), limit=st.floats(0.0, 100.0))
 def test_every_effort_the_clip_gives_is_finite_and_within_the_limit(rig, tau, limit):
     st_ = rig("lockstep", start=False).stepper

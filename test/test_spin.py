@@ -161,7 +161,7 @@ def test_sim_time_timer_ticks_once_per_period(context):
         timer = SimTimeTimer(node, 1_000_000, lambda: ticks.append(node.get_clock().now().nanoseconds))
         assert rclpy_compat.clock_subscription(node) is None  # rclpy's own /clock callback is gone
         ms = 1_000_000
-        timer._on_clock(_clock_bytes(0), None)  # noqa: SLF001 - /clock 0, as the subscription delivers it ...
+        timer.on_clock(clock_ns(_clock_bytes(0)))  # /clock 0, as the subscription delivers it ...
         assert ticks == []  # ... makes the tick due, but it waits for the state of t = 0
         timer.on_state(0)
         assert ticks == [0]

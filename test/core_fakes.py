@@ -77,10 +77,9 @@ class SimOutboxRecorder:
         self.states: list[tuple[bytes, bytes]] = []
 
     def encode(self, t_ns: int, plant, tau_applied):
-        rates = getattr(plant, "wheel_rates", None)
-        if rates is None:
-            rates = plant.robot.dynamics.wheel_rates(plant.q, plant.v)
-        return self.encoder.encode(t_ns, plant.q, plant.v, plant.wheel_angles, rates, tau_applied)
+        """(joint_states, odom) bytes of the plant now (the ideal plant: wheel rates from its kinematics)."""
+        q, v = plant.q, plant.v
+        return self.encoder.encode(t_ns, q, v, plant.wheel_angles, plant.robot.dynamics.wheel_rates(q, v), tau_applied)
 
     def clock(self, t_ns: int) -> None:
         self.clocks.append(t_ns)

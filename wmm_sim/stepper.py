@@ -179,7 +179,7 @@ class SimStepper:
     def apply(self, tau) -> np.ndarray:
         """The effort the plant gets for ``tau``: finite, of the actuators' length, within ±tau_limit."""
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != self._zero.shape or not math.isfinite(sum(tau.tolist())):  # (any NaN or ±inf: not finite)
+        if tau.shape != self._zero.shape or not all(map(math.isfinite, tau.tolist())):  # (per entry: no overflow)
             return self._zero
         limit = self.tau_limit
         return np.minimum(np.maximum(tau, -limit), limit)

@@ -46,13 +46,15 @@ def _header(t_ns, frame=""):
     return T["std_msgs/msg/Header"](_time(t_ns), frame)
 
 
-def write_stack_bag(path, scn, exp, ts, metrics, *, params=True, commands="joint_commands", answers=None):
+def write_stack_bag(path, scn, exp, ts, metrics, *, params=True, commands="joint_commands", answers=None,
+                    applied=None):
     """The bag the stack would record for this run: /clock, /joint_states, /odom, commands, internals.
 
     ``commands``: "joint_commands" (protocol v2: sensor_msgs/JointState stamped with the state answered, the
     echo of its /joint_states sequence number in frame_id) or "array" (a bag from before it:
     Float64MultiArray on /wmm_controller/commands). ``answers[k]``: how many commands answer the state k
-    (default 1; 2 = the answer to a re-offer repeated, 0 = unanswered)."""
+    (default 1; 2 = the answer to a re-offer repeated, 0 = unanswered). ``applied``: (sources, efforts) per step,
+    the sim's record on /wmm_sim/applied (None: a bag from before it)."""
     desc = load_description(scn.sim["model.description"])
     outputs, actuators = exp.nominal.outputs.output_names, list(desc.actuators)
     names = internal_names(outputs, actuators, ts["alpha"].shape[1])
@@ -62,7 +64,8 @@ def write_stack_bag(path, scn, exp, ts, metrics, *, params=True, commands="joint
     w = BagWriter(path)
     cmd_topic = {"joint_commands": "/wmm_controller/joint_commands", "array": "/wmm_controller/commands"}[commands]
     conn = {t: w.add_topic(t, STACK_TOPICS[t].msgtype, offered_qos=[STACK_TOPICS[t].qos]) for t in
-            ("/clock", "/joint_states", "/odom", cmd_topic, "/wmm_controller/internals")}
+            ("/clock", "/joint_states", "/odom", cmd_topic, "/wmm_controller/internals")
+            + (("/wmm_sim/applied",) if applied is not None else ())}
     dt_ns = int(round(scn.sim["dt"] * 1e9))
     for k in range(len(ts["t"])):
         t_ns = k * dt_ns
@@ -101,6 +104,10 @@ def write_stack_bag(path, scn, exp, ts, metrics, *, params=True, commands="joint
                               + [[ts["W_norm"][k], ts["V_norm"][k]], ts["alpha"][k], [1.0, 0.0]])
         internals = T["sensor_msgs/msg/JointState"](_header(t_ns), names, vals, np.zeros(0), np.zeros(0))
         w.write(conn["/wmm_controller/internals"], t_ns, bytes(TS.serialize_cdr(internals, "sensor_msgs/msg/JointState")))
+        if applied is not None:  # the sim's record of the step from t_k (names in reverse: read by name)
+            rec = T["sensor_msgs/msg/JointState"](_header(t_ns, applied[0][k]), actuators[::-1], np.zeros(0),
+                                                  np.zeros(0), np.asarray(applied[1][k], dtype=float)[::-1].copy())
+            w.write(conn["/wmm_sim/applied"], t_ns + dt_ns, bytes(TS.serialize_cdr(rec, "sensor_msgs/msg/JointState")))
     w.set_custom_data("wmm.scenario", scn.name)
     if params:
         w.set_custom_data("wmm.params", yaml.safe_dump(scn.to_params_file()))
@@ -132,6 +139,34 @@ def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headles
             assert r.metrics[key] == val, key
         else:
             assert np.allclose(r.metrics[key], val, rtol=1e-12, atol=0), key
+
+
+def test_the_applied_effort_is_read_from_the_sims_record(tmp_path, headless):
+    """With /wmm_sim/applied the analysis reads what the sim applied over each step instead of re-deriving it:
+    the time series' torque is the record (not the commands, not the next state's effort), zero_effort_ticks counts
+    its all-zero steps, late_command_fraction its steps that did not apply their state's own answer, and the notes
+    say how many steps applied a late command or the watchdog's zero."""
+    scn, exp, ts, metrics = headless
+    n = len(ts["t"])
+    sources = ["answer"] * n
+    efforts = ts["tau"].copy()
+    for k in range(5, 12):  # a stretch of missed periods: the sim applied the command of the state before
+        sources[k], efforts[k] = "late", ts["tau"][k - 1]
+    for k in range(20, 23):  # then its watchdog held zero effort
+        sources[k], efforts[k] = "watchdog", 0.0
+    write_stack_bag(tmp_path / "bag", scn, exp, ts, metrics, applied=(sources, efforts))
+    r = load_run(tmp_path / "bag")
+    np.testing.assert_array_equal(r.ts["tau"], efforts)
+    assert not np.array_equal(r.ts["tau"], ts["tau"])  # (the commands and state efforts say otherwise)
+    assert r.metrics["zero_effort_ticks"] == 3
+    assert r.metrics["late_command_fraction"] == pytest.approx(10 / n)
+    assert any("7 of" in note and "older state" in note for note in r.notes)
+    assert any("3 of" in note and "watchdog" in note for note in r.notes)
+    # the record of a lockstep run is its answers: the same series and counts as without the record
+    write_stack_bag(tmp_path / "bag2", scn, exp, ts, metrics, applied=(["answer"] * n, ts["tau"]))
+    r2 = load_run(tmp_path / "bag2")
+    assert r2.notes == [] and r2.metrics["zero_effort_ticks"] == 0 and r2.metrics["late_command_fraction"] == 0.0
+    np.testing.assert_allclose(r2.ts["tau"], ts["tau"], rtol=0, atol=0)
 
 
 @pytest.mark.parametrize("commands", ["joint_commands", "array"])

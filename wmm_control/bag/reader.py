@@ -53,8 +53,8 @@ from wmm_control.errors import WmmError, one_line
 from wmm_control.params import SCHEMAS
 from wmm_control.protocol import Reason
 from wmm_control.scenario import Scenario, flatten, load_scenario, nest
-from wmm_control.topics import (CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS,
-                                JOINT_STATES_ABS, ODOM_ABS)
+from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS,
+                                JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS)
 from wmm_control.wire import cdr
 from wmm_control.wire.clock import read_clock_ns
 from wmm_control.wire.internals import suffixes
@@ -234,7 +234,21 @@ def _read_streams(reader: Reader, scn: Scenario, robot) -> Streams:
         if not isinstance(t_ns, Reason) and (st.clock_last_ns is None or t_ns > st.clock_last_ns):
             st.clock_last_ns = t_ns
     _read_commands(reader, st, scn, robot)
+    _read_applied(reader, st)
     return st
+
+
+def _read_applied(reader: Reader, st: Streams) -> None:
+    """The sim's record of every step (wmm_sim/applied): stamp → (source, effort in the internals' actuator order);
+    a record whose names are not the actuators' is left out (the last one of a stamp counts: a reset)."""
+    actuators = suffixes(st.tick_names, "tau/")
+    cache = cdr.JointStateNames()
+    for _, _, raw in _messages(reader, APPLIED_ABS):
+        t_ns, nm, _, _, eff = cdr.joint_state(raw, cache)
+        if sorted(nm) != sorted(actuators) or len(eff) != len(nm):
+            continue
+        where = {a: i for i, a in enumerate(nm)}
+        st.applied[t_ns] = (cdr.joint_state_frame_id(raw), np.array([eff[where[a]] for a in actuators]))
 
 
 def _read_internals(reader: Reader, st: Streams) -> None:

@@ -14,7 +14,7 @@ import numpy as np
 
 from wmm_control.bag.alignment import align, row_period_ns
 from wmm_control.bag.errors import BagError
-from wmm_control.topics import INTERNALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, publish_every
+from wmm_control.topics import APPLIED_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, publish_every
 from wmm_control.wire.internals import TRACKING_SIGNALS, required_names, suffixes
 from wmm_control.wire.state import StateMap, continuous_heading, yaw
 
@@ -48,6 +48,8 @@ class Streams:
     cmd_topic: str = JOINT_COMMANDS_ABS
     cmd_refused: int = 0  # commands the sim refuses (names, length, non-finite): ignored
     clock_last_ns: int | None = None  # the latest valid /clock [ns]
+    applied: dict = field(default_factory=dict)  # stamp [ns] → (source, τ in the internals' actuator order) of the
+    #                                              sim's step from that state (wmm_sim/applied; {} in older bags)
 
 
 def _columns(names: list[str], outputs: list[str], actuators: list[str]) -> dict[str, int]:
@@ -91,12 +93,19 @@ def build_timeseries(run, st: Streams) -> None:
     if realtime and sim["wait_for_controller"]:
         own[state_ns == 0] = True  # the realtime sim starts stepping on the answer to t = 0
     al = align(state_ns, tick_ns, cmd_ns, cmd_tau, own_answer=own)
+    rec = _recorded_steps(state_ns, st, len(run.actuators))
+    zero, answered = al.zero, al.answered
+    if rec is not None:  # the sim's own record of each step: what it applied, and whether it was the answer
+        has, source, tau_rec = rec
+        zero = np.where(has, np.all(tau_rec == 0.0, axis=1), zero)
+        answered = np.where(has, source == "answer", answered)
+        _record_notes(run, has, source)
     run.loop = {
         "state_count": int(len(state_ns)),
         "command_count": int(len(cmd_ns)),
         "law_ticks": int(len(tick_ns)),
-        "zero_effort_ticks": int(np.sum(al.zero)),
-        "late_command_fraction": float(np.mean(~al.answered)),
+        "zero_effort_ticks": int(np.sum(zero)),
+        "late_command_fraction": float(np.mean(~answered)),
         "sim_time_s": sim_time_ns / NS,
         "scenario_duration_s": float(sim["duration"]),
         "complete": end_ns is None or sim_time_ns >= end_ns,
@@ -136,8 +145,37 @@ def build_timeseries(run, st: Streams) -> None:
     # the torque from S_r on: lockstep, the answer to S_r (its tick's command where the bag lacks the command);
     # realtime, the newest command received before S_r
     tau_ctl = tau_force if realtime else np.where(held[:, None], tau_force, tau_tick)
-    ts["tau"] = _applied_torque(run, row_ns, dt_ns, tau_ctl, st, desc, sim)
+    if rec is not None and np.all(rec[0][rows]):  # every row's step recorded by the sim: read, not re-derived
+        ts["tau"] = rec[2][rows].copy()
+    else:  # an older bag (or records lost): the effort of the next state, else the command in force
+        ts["tau"] = _applied_torque(run, row_ns, dt_ns, tau_ctl, st, desc, sim)
     ts["q"], ts["v"] = _state(run, row_ns, st, desc)
+
+
+def _recorded_steps(state_ns: np.ndarray, st: Streams, p: int):
+    """Per state, the sim's record of its step (wmm_sim/applied): (recorded, source, effort) arrays, or None for a
+    bag without the stream (recorded before it)."""
+    if not st.applied:
+        return None
+    has = np.array([int(t) in st.applied for t in state_ns], dtype=bool)
+    source = np.array([st.applied[int(t)][0] if h else "" for t, h in zip(state_ns, has)], dtype=object)
+    tau = np.zeros((len(state_ns), p))
+    for r in np.flatnonzero(has):
+        tau[r] = st.applied[int(state_ns[r])][1]
+    return has, source, tau
+
+
+def _record_notes(run, has: np.ndarray, source: np.ndarray) -> None:
+    n, missing = len(has), int(np.sum(~has))
+    if missing:
+        run.notes.append(f"{APPLIED_ABS}: no record of the step from {missing} of {n} states: their command in "
+                         "force is re-derived from the stamps")
+    for src, what in (("late", "the newest command, answering an older state (a missed period)"),
+                      ("watchdog", "zero effort by the sim's watchdog"), ("array", "an unstamped array command"),
+                      ("none", "zero effort before any command")):
+        k = int(np.sum(source == src))
+        if k:
+            run.notes.append(f"{APPLIED_ABS}: {k} of {n} steps applied {what}")
 
 
 def _loop_notes(run, st: Streams, al, state_ns: np.ndarray, tick_ns: np.ndarray) -> None:

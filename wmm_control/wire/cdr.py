@@ -26,7 +26,7 @@ import numpy as np
 
 from wmm_control.wire.errors import CdrError, StampError
 
-__all__ = ["CdrError", "StampError", "read_odometry", "read_joint_command", "read_float64_array",
+__all__ = ["joint_state_frame_id", "CdrError", "StampError", "read_odometry", "read_joint_command", "read_float64_array",
            "JointStateReader", "JointCommandReader", "JointStateNames", "joint_state", "odometry", "CdrWriter",
            "write_stamp", "JointStateWriter", "Float64ArrayWriter", "StateWriter"]
 
@@ -153,6 +153,15 @@ def joint_state(buf, cache: JointStateNames | None = None):
     dt = e + "f8"
     position, velocity, effort = (np.frombuffer(buf, dtype=dt, count=n, offset=off) for off, n in seqs)
     return _recorded_ns(sec, nsec), names, position, velocity, effort
+
+
+def joint_state_frame_id(buf) -> str:
+    """The header.frame_id of a serialized sensor_msgs/JointState as recorded ('' when it is not UTF-8)."""
+    frame = _joint_state_layout(buf)[3]
+    try:
+        return bytes(buf[frame[0]:frame[1]]).decode()
+    except UnicodeDecodeError:
+        return ""
 
 
 def _parse_joint_state(buf):

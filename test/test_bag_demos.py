@@ -22,7 +22,7 @@ WMM = str(Path(sys.executable).parent / "wmm")
 RUNS = 20
 STEPS = 2000  # 2 s at dt = 1 ms
 DT_NS = 1_000_000
-STAMPED = ("/joint_states", "/odom", "/wmm_controller/joint_commands", "/wmm_controller/internals")
+STAMPED = ("/joint_states", "/odom", "/wmm_sim/applied", "/wmm_controller/joint_commands", "/wmm_controller/internals")
 
 
 def independent_steps(bag: Path) -> dict[str, set[int]]:
@@ -62,7 +62,8 @@ def test_twenty_demos_under_load_lose_nothing(tmp_path, private_domain):
                 failures.append(f"run {i}: wmm.lost {lost}, missing by the independent count {missing}")
             end = json.loads(custom["wmm.end_of_run"])
             pub = end["published"]  # (a re-offered state is published again: at least one per step)
-            assert set(pub) == {"/clock", "/joint_states", "/odom"} and pub["/clock"] == STEPS and end["missing"] == ""
+            assert set(pub) == {"/clock", "/joint_states", "/odom", "/wmm_sim/applied"} and pub["/clock"] == STEPS
+            assert end["missing"] == "" and pub["/wmm_sim/applied"] == STEPS  # (exactly one record per step)
             assert pub["/joint_states"] == pub["/odom"] >= STEPS
             walls.append(float(custom["wmm.wall_s"]))
     finally:

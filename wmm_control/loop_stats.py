@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-__all__ = ["LoopStats", "Counters"]
+__all__ = ["LoopStats", "Counters", "NullLog"]
 
 
 class LoopStats:
@@ -72,3 +72,13 @@ class Counters(dict):
     def items_as(self, prefix: str) -> list[tuple[str, str]]:
         """(prefix/reason, count) pairs, sorted."""
         return [(f"{prefix}/{k}", str(v)) for k, v in sorted(self.items())]
+
+
+class NullLog:
+    """A logger that drops everything (``debug``/``info``/``warning``/``error``, rclpy's keywords accepted): the
+    loop cores' default, for hosts without a log (the headless runner)."""
+
+    def debug(self, *args, **kwargs) -> None:
+        """Dropped."""
+
+    info = warning = error = debug

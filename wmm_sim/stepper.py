@@ -38,7 +38,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from wmm_control.errors import PlantError
-from wmm_control.loop_stats import Counters, LoopStats
+from wmm_control.loop_stats import Counters, LoopStats, NullLog
 from wmm_control.protocol import Partner, PendingState, Reason, log_due
 from wmm_control.wire import CommandDecoder, JointCommandDecoder
 from wmm_sim.fair_lock import FairLock
@@ -76,11 +76,6 @@ class StepObserver(Protocol):
     def on_publish(self, stepper: "SimStepper", t_ns: int) -> None: ...
 
     def on_finish(self, stepper: "SimStepper") -> None: ...
-
-
-class _NullLog:
-    def debug(self, *a, **k) -> None: ...
-    info = warning = error = debug
 
 
 class SimStepper:
@@ -130,7 +125,7 @@ class SimStepper:
         self.take_commands = take_commands or (lambda: None)
         self.after_deadline: Callable[[], None] | None = None  # realtime: after each deadline's publication
         self.observers: list = []
-        self.log = log or _NullLog()
+        self.log = log or NullLog()
         self.clock = clock
         self.lock = lock or FairLock()  # realtime: the stepping thread vs the host's callbacks (fair to the callbacks)
         self.tau_max = np.array(plant.tau_max, dtype=float)  # the clip's bound for the whole run

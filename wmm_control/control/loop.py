@@ -29,7 +29,7 @@ import numpy as np
 
 from wmm_control.control.neural_ppf import LAW_SIGNALS
 from wmm_control.errors import ConfigError, WmmError
-from wmm_control.loop_stats import Counters, LoopStats
+from wmm_control.loop_stats import Counters, LoopStats, NullLog
 from wmm_control.protocol import Partner, Reason, log_due
 
 __all__ = ["ControlLoop", "ControlOutbox", "warm_up", "PPF_KEYS", "BEHIND_PERIODS", "REALTIME_MAX_GAP"]
@@ -67,11 +67,6 @@ def warm_up(ctrl, nominal, theta_d, log=None) -> None:
         if log is not None:
             log.debug(f"warm-up step failed ({err})")
     ctrl.reset()
-
-
-class _NullLog:
-    def debug(self, *a, **k) -> None: ...
-    info = warning = error = debug
 
 
 class ControlLoop:
@@ -115,7 +110,7 @@ class ControlLoop:
         self.internals_every = int(internals_every) if mode == "realtime" else 1
         self.on_state = on_state
         self.count_behind = count_behind
-        self.log = log or _NullLog()
+        self.log = log or NullLog()
         self.clock = clock
         p = len(self.outputs)
         self.window = None

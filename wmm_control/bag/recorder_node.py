@@ -64,8 +64,8 @@ from wmm_control.nodes import rclpy_compat
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
 from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, Reason, SeqTracks
-from wmm_control.topics import (CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS,
-                                JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS, canonical)
+from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS,
+                                JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS, canonical)
 from wmm_control.wire.clock import read_clock_ns, read_header_stamp_ns
 from wmm_control.scenario import nest
 
@@ -99,10 +99,10 @@ RECORDER_PARAMS = [
               "closes: a kill loses at most the open one) [s]", 0.01, 60.0),
 ]
 
-_SEQ_CHECKED = {CLOCK_ABS, JOINT_STATES_ABS, ODOM_ABS, COMMANDS_ABS, JOINT_COMMANDS_ABS, INTERNALS_ABS}
+_SEQ_CHECKED = {CLOCK_ABS, JOINT_STATES_ABS, ODOM_ABS, APPLIED_ABS, COMMANDS_ABS, JOINT_COMMANDS_ABS, INTERNALS_ABS}
 # The experiment's own streams: a message from another writer than the one paired with (protocol.SeqTracks) is
 # not recorded (a second sim, a rogue); on the command topics it is recorded (the analysis does not use it).
-_PARTNERED = {CLOCK_ABS, JOINT_STATES_ABS, ODOM_ABS, INTERNALS_ABS}
+_PARTNERED = {CLOCK_ABS, JOINT_STATES_ABS, ODOM_ABS, APPLIED_ABS, INTERNALS_ABS}
 PARTNER_WINDOW = 10_000  # sequence numbers: a gap up to this is a loss of the partner's, beyond it another writer
 PARTNER_TIMEOUT_S = 2.0  # [s, wall] a writer silent this long is given up (a restarted node pairs anew)
 END_MAX_S = 120.0  # [s, wall] after an announcement, the longest wait for the missing messages (even with progress)

@@ -42,7 +42,8 @@ def test_two_robots_on_one_domain(tmp_path, private_domain):
         assert json.loads(custom["wmm.foreign"]) == {} and json.loads(custom["wmm.lost"]) == {}
         end = json.loads(custom["wmm.end_of_run"])  # the announcement names the root-namespace streams
         pub = end["published"]  # (a re-offered state is published again: at least one per step)
-        assert set(pub) == {"/clock", "/joint_states", "/odom"} and pub["/clock"] == 2000 and end["missing"] == ""
+        assert set(pub) == {"/clock", "/joint_states", "/odom", "/wmm_sim/applied"} and pub["/clock"] == 2000
+        assert pub["/wmm_sim/applied"] == 2000 and end["missing"] == ""
         assert pub["/joint_states"] == pub["/odom"] >= 2000
         topics = {t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]}
         assert {f"/{ns}/clock", f"/{ns}/joint_states", f"/{ns}/odom", f"/{ns}/wmm_controller/joint_commands"} <= topics

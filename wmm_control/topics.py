@@ -33,8 +33,10 @@ MARKERS = "wmm_sim/markers"  # visualization_msgs/MarkerArray: the robot, its re
 RECORDED_DEPTH = 1000
 
 #: The streams the sim publishes, and every stream of the closed loop (what a recorder must see): node names.
+#: (wmm_sim/applied is the sim's record, not a stream of the loop: a node named in the sim's wait_for_subscribers
+#: need not read it; the recorder waits to be matched on it before it subscribes to /clock, READY_TOPICS)
 SIM_STREAMS = (CLOCK, JOINT_STATES, ODOM, APPLIED)
-STACK_STREAMS = (CLOCK, JOINT_STATES, ODOM, APPLIED, REFERENCE, JOINT_COMMANDS, INTERNALS)
+STACK_STREAMS = (CLOCK, JOINT_STATES, ODOM, REFERENCE, JOINT_COMMANDS, INTERNALS)
 
 
 def publish_every(dt: float, publish_rate_hz: float) -> int:

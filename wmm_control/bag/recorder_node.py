@@ -210,6 +210,12 @@ class RecorderNode(Node):
                                f"matched on {', '.join(self._ready_topics) or 'nothing'})")
 
     # -- set-up ---------------------------------------------------------------------------------------
+    def _record_matched(self) -> bool:
+        """wmm_sim/applied, the sim's record of its steps, is matched to every publisher the graph shows of it (none:
+        an older sim, a replay of an older bag: nothing to wait for)."""
+        sub = self._subs.get(APPLIED_ABS)
+        return sub is None or sub.get_publisher_count() >= len(self.get_publishers_info_by_topic(self._fqn[APPLIED_ABS]))
+
     def _value(self, spec: ParamSpec):
         if spec.default == []:  # declared typed but without a value: ROS 2 cannot type an empty list
             v = list(self.get_parameter_or(spec.name, Parameter(spec.name, Parameter.Type.STRING_ARRAY, [])).value)
@@ -383,7 +389,7 @@ class RecorderNode(Node):
     def _tick(self) -> None:
         now = time.monotonic()
         if CLOCK_ABS not in self._subs:
-            matched = all(self._subs[t].get_publisher_count() > 0 for t in self._ready_topics)
+            matched = all(self._subs[t].get_publisher_count() > 0 for t in self._ready_topics) and self._record_matched()
             timeout = self.p["ready_timeout"] > 0 and now - self._t_start > self.p["ready_timeout"]
             if matched or timeout:
                 if not matched:

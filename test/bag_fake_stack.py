@@ -94,7 +94,7 @@ class BagScript:
     TOPICS = ("/clock", "/joint_states", "/odom", "/wmm_controller/joint_commands", "/wmm_controller/internals")
 
     def __init__(self, path, dt: float):
-        from wmm_control.bag.topics import STACK_TOPICS
+        from wmm_control.bag.recorded_topics import STACK_TOPICS
         from wmm_control.bag.writer import BagWriter
 
         self.dt, self.dt_ns = dt, int(round(dt * 1e9))

@@ -15,7 +15,7 @@ from wmm_control.bag.analysis import analyze, load_run
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.figures import FIGURES
 from wmm_control.bag.timeseries import LOOP_KEYS
-from wmm_control.bag.topics import STACK_TOPICS
+from wmm_control.bag.recorded_topics import STACK_TOPICS
 from wmm_control.bag.writer import BagWriter
 from wmm_control.model.description import load_description
 from wmm_control.wire import internal_names

@@ -17,7 +17,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader
 
-from wmm_control.bag.replay import Player
+from wmm_control.bag.player import Player
 from wmm_control.bag.ros import message_class
 
 pytestmark = pytest.mark.timeout(120)

@@ -8,7 +8,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.reader import read_metadata
-from wmm_control.bag.topics import STACK_TOPICS
+from wmm_control.bag.recorded_topics import STACK_TOPICS
 from wmm_control.bag.writer import BagWriter, SimClockStamper
 
 TS = get_typestore(Stores.ROS2_JAZZY)

@@ -3,7 +3,7 @@
 
 ROS-free modules (importable without rclpy): topics, writer, cdr, reader (with alignment and timeseries),
 analysis, figures, summary.
-The recorder node (wmm_control.bag.recorder_node) and :mod:`wmm_control.bag.replay` use rclpy.
+The recorder node (wmm_control.bag.recorder_node) and :mod:`wmm_control.bag.player` use rclpy.
 """
 
 from wmm_control.bag.errors import BagError

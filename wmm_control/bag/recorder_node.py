@@ -56,7 +56,7 @@ from rclpy.task import Future
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_from_rclpy, subscription_qos
-from wmm_control.bag.topics import DEFAULT_TOPICS, READY_TOPICS, STACK_TOPICS, node_topic
+from wmm_control.bag.recorded_topics import DEFAULT_TOPICS, READY_TOPICS, STACK_TOPICS, node_topic
 from wmm_control.bag.writer import BagWriter, SimClockStamper
 from wmm_control.config_loader import preflight, read_text
 from wmm_control.errors import ConfigError

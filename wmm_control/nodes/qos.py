@@ -20,7 +20,7 @@
   the partner's answer is delayed at worst, never dropped.
 - /diagnostics: RELIABLE, KEEP_LAST 10 (about 1 Hz per node).
 
-The recorder (wmm_control.bag.topics) offers and requests the same profiles; keep the two consistent.
+The recorder (wmm_control.bag.recorded_topics) offers and requests the same profiles; keep the two consistent.
 """
 
 from __future__ import annotations

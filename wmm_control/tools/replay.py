@@ -56,7 +56,7 @@ def _replay(args: argparse.Namespace) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from wmm_control.bag.errors import BagError
-    from wmm_control.bag.replay import Player
+    from wmm_control.bag.player import Player
 
     if not args.delay >= 0:
         raise BagError(f"--delay: expected >= 0 s, got {args.delay}")

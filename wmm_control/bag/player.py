@@ -27,7 +27,7 @@ from rosbags.rosbag2.errors import ReaderError
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_to_rclpy
-from wmm_control.bag.topics import DEFAULT_TOPICS
+from wmm_control.bag.recorded_topics import DEFAULT_TOPICS
 from wmm_control.protocol import END_ACK_TIMEOUT_S, START_SETTLE_S
 from wmm_control.topics import CLOCK_ABS
 from wmm_control.wire.clock import ClockWriter

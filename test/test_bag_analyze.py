@@ -47,7 +47,7 @@ def _header(t_ns, frame=""):
 
 
 def write_stack_bag(path, scn, exp, ts, metrics, *, params=True, commands="joint_commands", answers=None,
-                    applied=None):
+                    applied=None, clock=True):
     """The bag the stack would record for this run: /clock, /joint_states, /odom, commands, internals.
 
     ``commands``: "joint_commands" (protocol v2: sensor_msgs/JointState stamped with the state answered, the
@@ -70,8 +70,9 @@ def write_stack_bag(path, scn, exp, ts, metrics, *, params=True, commands="joint
     for k in range(len(ts["t"])):
         t_ns = k * dt_ns
         q, v = ts["q"][k], ts["v"][k]
-        w.write(conn["/clock"], t_ns, bytes(TS.serialize_cdr(T["rosgraph_msgs/msg/Clock"](_time(t_ns)),
-                                                             "rosgraph_msgs/msg/Clock")))
+        if clock:
+            w.write(conn["/clock"], t_ns, bytes(TS.serialize_cdr(T["rosgraph_msgs/msg/Clock"](_time(t_ns)),
+                                                                 "rosgraph_msgs/msg/Clock")))
         eff = np.zeros(len(joints))
         if k:
             eff[eff_idx] = ts["tau"][k - 1]
@@ -139,6 +140,20 @@ def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headles
             assert r.metrics[key] == val, key
         else:
             assert np.allclose(r.metrics[key], val, rtol=1e-12, atol=0), key
+
+
+def test_an_incomplete_bag_whose_last_state_is_past_its_last_clock_writes_its_metrics(tmp_path, headless):
+    """A run cut short whose sim time reached is its last state's (no /clock reached it: lost, or a recorder that
+    missed the stream): `wmm analyze` exits 1 and still writes metrics.json, `complete` false (a numpy stamp once
+    made it a numpy.bool, and json refused to write it: a traceback and no metrics)."""
+    from wmm_control.cli import main as wmm
+
+    scn, exp, ts, metrics = headless
+    longer = load_scenario(CONFIG, [f"sim.duration={2 * DURATION}"])  # the parameters of a longer run
+    write_stack_bag(tmp_path / "bag", longer, exp, ts, metrics, clock=False)
+    assert wmm(["analyze", str(tmp_path / "bag"), "--out", str(tmp_path / "out")]) == 1
+    written = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert written["complete"] is False and written["sim_time_s"] == pytest.approx(DURATION)
 
 
 def test_the_applied_effort_is_read_from_the_sims_record(tmp_path, headless):

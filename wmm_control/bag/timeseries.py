@@ -77,7 +77,8 @@ def build_timeseries(run, st: Streams) -> None:
         state_ns = state_ns[state_ns < end_ns]
         tick_vals, tick_ns = tick_vals[tick_ns < end_ns], tick_ns[tick_ns < end_ns]
         cmd_tau, cmd_ns = cmd_tau[cmd_ns < end_ns], cmd_ns[cmd_ns < end_ns]
-    reached = [t for t in (st.clock_last_ns, state_ns[-1] if len(state_ns) else None) if t is not None]
+    # (plain ints: a numpy stamp here made `complete` a numpy.bool, which json cannot write)
+    reached = [int(t) for t in (st.clock_last_ns, state_ns[-1] if len(state_ns) else None) if t is not None]
     sim_time_ns = max(reached) + dt_ns if reached else 0
     where = f"the sim reached {sim_time_ns / NS:.3f} s of {sim['duration']:g} s"
     if not len(state_ns):
@@ -108,7 +109,7 @@ def build_timeseries(run, st: Streams) -> None:
         "late_command_fraction": float(np.mean(~answered)),
         "sim_time_s": sim_time_ns / NS,
         "scenario_duration_s": float(sim["duration"]),
-        "complete": end_ns is None or sim_time_ns >= end_ns,
+        "complete": bool(end_ns is None or sim_time_ns >= end_ns),
     }
     _loop_notes(run, st, al, state_ns, tick_ns)
     failures = float(tick_vals[-1, col["law_failures"]]) if "law_failures" in col else 0.0  # the controller's count

@@ -15,7 +15,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from wmm_control.bag.reader import read_metadata
-from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, SeqTracks
+from wmm_control.protocol import CONTROLLER_END_STATUS, END_OF_RUN_STATUS, EndOfRun, SeqTracks
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -42,9 +42,9 @@ def log(text):
                                   "rcl_interfaces/msg/Log"))
 
 
-def end_of_run(end: EndOfRun, t_ns: int):
+def end_of_run(end: EndOfRun, t_ns: int, name: str = END_OF_RUN_STATUS):
     status = T["diagnostic_msgs/msg/DiagnosticStatus"](
-        0, END_OF_RUN_STATUS, end.reason, "wmm_sim", [T["diagnostic_msgs/msg/KeyValue"](k, v) for k, v in end.values()])
+        0, name, end.reason, name.split(":")[0], [T["diagnostic_msgs/msg/KeyValue"](k, v) for k, v in end.values()])
     return bytes(TS.serialize_cdr(T["diagnostic_msgs/msg/DiagnosticArray"](T["std_msgs/msg/Header"](_time(t_ns), ""),
                                                                           [status]),
                                   "diagnostic_msgs/msg/DiagnosticArray"))
@@ -200,6 +200,9 @@ def _run_to_end(node, steps, deliver_tail=True):
     if deliver_tail:
         for k in range(steps - 3, steps):
             step(k)
+        ctrl = EndOfRun("lockstep", "finished", (steps - 1) * DT_NS,
+                        {"/wmm_controller/joint_commands": steps, "/wmm_controller/internals": steps})
+        node.on_message("/diagnostics", end_of_run(ctrl, steps * DT_NS, CONTROLLER_END_STATUS), info(20_000_000))
 
 
 def test_end_of_run_announcement_makes_the_bag_complete(recorder, tmp_path):
@@ -209,10 +212,14 @@ def test_end_of_run_announcement_makes_the_bag_complete(recorder, tmp_path):
     _run_to_end(node, 50)
     assert node.missing() == {}
     node._check_end(0.0)
-    assert node.finished and "every message recorded" in node.finish_reason
+    assert node.finished
     node.finish()
+    assert "every message recorded" in node.finish_reason and node.incomplete == ""
     custom = read_metadata(tmp_path / "bag")["custom_data"]
     assert json.loads(custom["wmm.lost"]) == {}
+    assert set(json.loads(custom["wmm.published"])) == {"/clock", "/joint_states", "/odom",
+                                                         "/wmm_controller/joint_commands", "/wmm_controller/internals"}
+    assert json.loads(custom["wmm.published"]) == json.loads(custom["wmm.kept"])
     assert json.loads(custom["wmm.end_of_run"])["published"] == {"/clock": 50, "/joint_states": 50, "/odom": 50}
     msgs = independent_read(tmp_path / "bag")
     for topic in ("/clock", "/joint_states", "/odom", "/wmm_controller/joint_commands", "/wmm_controller/internals"):
@@ -224,9 +231,53 @@ def test_end_of_run_shortfall_is_counted_lost(recorder, tmp_path):
     node = recorder(end_timeout_s=0.0)
     _run_to_end(node, 50, deliver_tail=False)
     node._check_end(1e9)
-    assert node.finished and "missing" in node.finish_reason
+    assert node.finished
     node.finish()
+    assert "INCOMPLETE" in node.finish_reason and "/joint_states 3 of 50" in node.incomplete
     custom = read_metadata(tmp_path / "bag")["custom_data"]
     assert json.loads(custom["wmm.lost"]) == {"/clock": 3, "/joint_states": 3, "/odom": 3,
                                               "/wmm_controller/joint_commands": 1, "/wmm_controller/internals": 1}
     assert len(independent_read(tmp_path / "bag")["/joint_states"]) == 47
+
+
+def test_without_the_controllers_totals_the_recorder_waits_for_them(recorder, tmp_path):
+    """The sim announced and every state stream is complete, but a controller was seen and has not announced its
+    totals yet: the recorder waits for them (end_timeout_s), then finishes on what it has."""
+    node = recorder(end_timeout_s=5.0)
+    _run_to_end(node, 20)
+    node.ctrl_end = None  # (as if its answer had not come yet)
+    node._check_end(node._end_s + 1.0)
+    assert not node.finished
+    node._check_end(node._end_s + 6.0)
+    assert node.finished
+    node.finish()
+    assert node.incomplete == ""  # nothing is missing by the numbering either
+
+
+def test_loss_is_exactly_published_minus_recorded_at_any_gap(recorder, tmp_path):
+    """A recorder far behind: DDS overwrote most samples, so the numbering jumps by thousands (beyond what a gap
+    count can tell from another writer), the announcement is taken in the drain after the sim exited. Per stream,
+    wmm.lost is exactly the announced total minus what the bag holds, and metadata, the finish line and
+    end_of_run agree."""
+    node = recorder()
+    steps, kept = 45_000, [0, 1, 2, 3, 20_000, 20_001, 44_999]  # 15,000+ samples skipped at once
+    for k in kept:
+        src = 1_000 * (k + 1)
+        node.on_message("/clock", clock(k * DT_NS), info(src, k + 1))
+        node.on_message("/joint_states", js(k * DT_NS), info(src + 10, k + 1))
+        node.on_message("/wmm_controller/joint_commands", js(k * DT_NS, frame=f"{k + 1:020d}"), info(src + 30, k + 1))
+    end = EndOfRun("realtime", "finished", (steps - 1) * DT_NS, {"/clock": steps, "/joint_states": steps,
+                                                                "/odom": steps})
+    node.on_message("/diagnostics", end_of_run(end, steps * DT_NS), info(steps * 1_000 + 500))
+    ctrl = EndOfRun("realtime", "finished", (steps - 1) * DT_NS, {"/wmm_controller/joint_commands": steps,
+                                                                  "/wmm_controller/internals": steps})
+    node.on_message("/diagnostics", end_of_run(ctrl, steps * DT_NS, CONTROLLER_END_STATUS), info(steps * 1_000 + 600))
+    node.finish()
+    custom = read_metadata(tmp_path / "bag")["custom_data"]
+    msgs = independent_read(tmp_path / "bag")
+    lost = json.loads(custom["wmm.lost"])
+    published = json.loads(custom["wmm.published"])
+    for topic in ("/clock", "/joint_states", "/odom", "/wmm_controller/joint_commands", "/wmm_controller/internals"):
+        assert lost.get(topic, 0) == published[topic] - len(msgs.get(topic, [])) == steps - len(msgs.get(topic, [])), topic
+    assert "INCOMPLETE" in node.finish_reason and f"/joint_states {steps - len(kept)} of {steps}" in node.incomplete
+    assert json.loads(custom["wmm.end_of_run"])["missing"] == node.incomplete

@@ -597,6 +597,31 @@ def test_a_silent_sim_is_stale_lockstep_sends_nothing_realtime_zero_effort(rig):
             assert r.out.commands[-1][::2] == (0, None) and r.loop.events["silent_sim"] == 1
 
 
+def test_after_the_end_of_run_nothing_is_published_until_a_new_sim_pairs(rig):
+    """end_run (the sim announced the end): no command, no internals, no silent-sim zero effort for that run,
+    whatever still arrives from its sim; a new sim (a new pairing after the partner timeout) is answered again."""
+    for mode in ("lockstep", "realtime"):
+        r = rig(mode)
+        for k in range(3):
+            r.send(k * MS, seq=k + 1)
+            if mode == "realtime":
+                r.loop.on_timer(k * MS)
+        n_cmd, n_int = len(r.out.commands), len(r.out.ticks)
+        assert n_cmd == 3 and r.loop.answered_ns == 2 * MS
+        r.loop.end_run()
+        r.send(3 * MS, seq=4)  # the same sim: the run is over
+        if mode == "realtime":
+            r.loop.on_timer(3 * MS)
+        r.loop.check_silent(r.clock() + 5.0, 1.0)
+        assert (len(r.out.commands), len(r.out.ticks)) == (n_cmd, n_int), mode
+        assert r.loop.events["state_after_end"] == 1
+        r.clock.advance(5.0)  # (the old partner silent beyond its timeout) a new sim from t = 0, numbered from 1
+        r.send(0, seq=1)
+        if mode == "realtime":
+            r.loop.on_timer(0)
+        assert not r.loop.ended and len(r.out.commands) == n_cmd + 1, mode
+
+
 # -- the law tick: reset, parameters, failures ---------------------------------------------------------------
 
 def test_sim_time_going_back_resets_the_adaptive_state(rig):

@@ -31,6 +31,10 @@ Every node applies the same rules (docs/protocol.md is the contract in prose):
   stream, how many samples its writer published (= the sequence number of its last sample). A recorder
   holds the whole run when each of its partners on those streams reached that number and, in lockstep, it
   holds the command and internals answering the last state; what is missing then is lost, counted.
+  The controller answers the sim's announcement with its own, ``wmm_controller: end_of_run`` (the same
+  fields; ``published`` for its command and internals streams, counted up to the announcement, after which it
+  publishes nothing more for that run). A recorder's loss on a stream is then exactly the announced total
+  minus the partner's messages in the bag (:func:`lost_exactly`).
 - **Losses per writer** (:class:`SeqTracks`): with several writers on a topic, a message's number continues
   one of their numberings; a gap is counted only where no writer's numbering continues.
 - **Rate-limited logs** (:func:`log_due`): the 1st, 2nd, 4th, 8th, … occurrence of a reason is logged.
@@ -42,7 +46,8 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 __all__ = ["Reason", "NS", "stamp_ok", "Partner", "PendingState", "log_due", "echo_of",
-           "ECHO_WIDTH", "START_SETTLE_S", "END_ACK_TIMEOUT_S", "EndOfRun", "END_OF_RUN_STATUS", "SeqTracks"]
+           "ECHO_WIDTH", "START_SETTLE_S", "END_ACK_TIMEOUT_S", "EndOfRun", "END_OF_RUN_STATUS",
+           "CONTROLLER_END_STATUS", "END_STATUSES", "lost_exactly", "SeqTracks"]
 
 NS = 1_000_000_000
 START_SETTLE_S = 0.5  # [s, wall] a start condition (readers matched) must hold this long: DDS matching settles
@@ -213,6 +218,8 @@ class PendingState:
 
 
 END_OF_RUN_STATUS = "wmm_sim: end_of_run"  # the DiagnosticStatus name of the sim's end-of-run announcement
+CONTROLLER_END_STATUS = "wmm_controller: end_of_run"  # ... and of the controller's answer to it (its totals)
+END_STATUSES = (END_OF_RUN_STATUS, CONTROLLER_END_STATUS)
 _PUBLISHED = "published:"
 
 
@@ -242,6 +249,13 @@ class EndOfRun:
             return cls(values["mode"], values.get("reason", ""), int(last) if last else None, published)
         except (KeyError, ValueError):
             return None
+
+
+def lost_exactly(published: dict[str, int], recorded: dict[str, int]) -> dict[str, int]:
+    """Per announced stream, the samples its writer published that a record does not hold: ``published −
+    recorded`` (only the announcing writer's messages count as recorded). Never negative: a record holding more
+    than was announced (a writer that went on after announcing) counts none lost."""
+    return {t: max(int(n) - int(recorded.get(t, 0)), 0) for t, n in published.items()}
 
 
 class SeqTracks:

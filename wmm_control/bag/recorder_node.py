@@ -63,7 +63,8 @@ from wmm_control.errors import ConfigError
 from wmm_control.nodes import rclpy_compat
 from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
-from wmm_control.protocol import END_OF_RUN_STATUS, EndOfRun, Reason, SeqTracks
+from wmm_control.protocol import (CONTROLLER_END_STATUS, END_OF_RUN_STATUS, EndOfRun, Reason, SeqTracks,
+                                  lost_exactly)
 from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS,
                                 JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS, canonical)
 from wmm_control.wire.clock import read_clock_ns, read_header_stamp_ns
@@ -103,7 +104,12 @@ _SEQ_CHECKED = {CLOCK_ABS, JOINT_STATES_ABS, ODOM_ABS, APPLIED_ABS, COMMANDS_ABS
 # The experiment's own streams: a message from another writer than the one paired with (protocol.SeqTracks) is
 # not recorded (a second sim, a rogue); on the command topics it is recorded (the analysis does not use it).
 _PARTNERED = {CLOCK_ABS, JOINT_STATES_ABS, ODOM_ABS, APPLIED_ABS, INTERNALS_ABS}
-PARTNER_WINDOW = 10_000  # sequence numbers: a gap up to this is a loss of the partner's, beyond it another writer
+# sequence numbers: a jump up to this is the partner's loss, beyond it another writer. DDS overwrites what a reader
+# far behind has not acknowledged and tells it so (a GAP): the numbering then jumps by as many, 15,000 and more
+# in a stalled recorder. Taking such a jump for another writer threw the partner's messages away as foreign and
+# under-reported the loss (43,791 missing, 4,286 counted); a writer numbered that far above the partner is a second
+# sim that was running first, which the graph check reports anyway.
+PARTNER_WINDOW = 100_000_000
 PARTNER_TIMEOUT_S = 2.0  # [s, wall] a writer silent this long is given up (a restarted node pairs anew)
 END_MAX_S = 120.0  # [s, wall] after an announcement, the longest wait for the missing messages (even with progress)
 PENDING_MAX = 200_000  # messages waiting for their /clock at most (more: dropped, counted)
@@ -177,6 +183,7 @@ class RecorderNode(Node):
         self._hot_group = HotCallbackGroup()  # main(): the subscriptions are served by a HotLoop
         self._types: dict[str, str] = {}
         self._fqn: dict[str, str] = {}  # topic (the bag tools' name) -> the name it resolved to (recorded)
+        self._canon: dict[str, str] = {}  # ... and back
         self._stamped: set[str] = set()
         self._tol_ns = int(self.p["stamp_tolerance_s"] * 1e9)
         self._tracks: dict[str, SeqTracks] = {}
@@ -185,10 +192,15 @@ class RecorderNode(Node):
         self.refused: dict[str, int] = {}
         self.dropped: dict[str, int] = {}  # no sim time known to place them (a late joiner's first messages)
         self.end: EndOfRun | None = None  # the sim's end-of-run announcement
+        self.ctrl_end: EndOfRun | None = None  # the controller's (its totals)
+        self.kept: dict[str, int] = {}  # per checked stream, the partner's messages in the bag
+        self.arrived: dict[str, int] = {}  # ... and those received (kept, or refused / dropped / unwritten)
+        self.published: dict[str, int] = {}  # the announced totals (sim and controller), at the end
         self._end_s = 0.0  # when it came [s, monotonic]
         self._progress = (0, 0.0)  # (received, when) for the end wait
         self._answered_ns: dict[str, int] = {}  # lockstep: newest stamp seen on the answer streams
-        self.incomplete = ""  # what the end wait gave up on
+        self._gave_up: dict[str, int] = {}  # what the end wait gave up on
+        self.incomplete = ""  # what the bag lacks, one line ('' = nothing): account()
         self.received = 0
         self.cutoff_src_ns: int | None = None  # set on a stop request: later messages are not recorded
         self.after_cutoff = 0
@@ -255,6 +267,7 @@ class RecorderNode(Node):
         self._subs[topic] = sub = self.create_subscription(message_class(msgtype), name, _Sink(self, topic), qos,
                                                            raw=True, callback_group=self._hot_group)
         self._fqn[topic] = sub.topic_name  # what the bag records: /robot1/joint_states under /robot1
+        self._canon[sub.topic_name] = topic
 
     # -- hot path -------------------------------------------------------------------------------------
     def _connection(self, topic: str):
@@ -267,16 +280,23 @@ class RecorderNode(Node):
             conn = self.bag.add_topic(fqn, self._types[topic], offered_qos=offered)
         return conn
 
-    def _track(self, topic: str, info: dict) -> bool:
-        """Count each writer's sequence gaps (losses, protocol.SeqTracks); False for a message of another writer
-        than the experiment's on one of its own streams (not recorded, counted in custom_data['wmm.foreign'])."""
+    def _track(self, topic: str, info: dict) -> bool | None:
+        """Count each writer's sequence gaps (losses, protocol.SeqTracks) and the partner's messages. True: the
+        partner's (counted in :attr:`kept` once written); False: recorded, not counted (another writer on a
+        command topic, a topic without numbering); None: another writer than the experiment's on one of its own
+        streams (not recorded, counted in custom_data['wmm.foreign'])."""
         seq = info.get("publication_sequence_number")
         if seq is None or topic not in _SEQ_CHECKED:
-            return True
+            return False
         tracks = self._tracks.get(topic)
         if tracks is None:
             tracks = self._tracks[topic] = SeqTracks(max_gap=PARTNER_WINDOW, timeout_s=PARTNER_TIMEOUT_S)
+        pairings = tracks.pairings
         partner, gap = tracks.add(seq, time.monotonic())
+        if tracks.pairings != pairings:  # a new partner (a restarted node): its own count
+            self.kept[topic] = self.arrived[topic] = 0
+        if partner:
+            self.arrived[topic] += 1
         if gap:
             self.lost[topic] = self.lost.get(topic, 0) + gap
             self.get_logger().error(f"{topic}: {gap} message(s) lost before #{seq}")
@@ -285,7 +305,7 @@ class RecorderNode(Node):
             n = self.foreign[topic] = self.foreign.get(topic, 0) + 1
             if n & (n - 1) == 0:
                 self.get_logger().warning(f"{topic}: a message of another publisher ({n} so far)")
-            return topic not in _PARTNERED
+            return None if topic in _PARTNERED else False
         return True
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
@@ -295,7 +315,8 @@ class RecorderNode(Node):
             self.after_cutoff += 1  # published after the stop request: not recorded
             return
         self.received += 1
-        if not self._track(topic, info):
+        counted = self._track(topic, info)
+        if counted is None:
             return
         if topic == CLOCK_ABS:
             t = read_clock_ns(data)
@@ -305,6 +326,8 @@ class RecorderNode(Node):
             resolved = self.stamper.clock(src, t)
             if CLOCK_ABS in self._record:
                 self.bag.write(self._connection(CLOCK_ABS), t, data)
+                if counted and not self.bag.failure:
+                    self.kept[CLOCK_ABS] += 1
         else:
             stamp = None
             if topic in self._stamped:
@@ -314,16 +337,17 @@ class RecorderNode(Node):
                     return
             if stamp is not None and topic in _ANSWERS and stamp > self._answered_ns.get(topic, -1):
                 self._answered_ns[topic] = stamp
-            if topic == DIAGNOSTICS_ABS and END_OF_RUN_STATUS.encode() in data:
+            if topic == DIAGNOSTICS_ABS and b": end_of_run" in data:
                 self._on_end_of_run(data)
             if self.stamper.pending >= PENDING_MAX:
                 self._drop(topic)
                 return
-            resolved = self.stamper.stamp(src, (self._connection(topic), data, stamp))
+            resolved = self.stamper.stamp(src, (self._connection(topic), data, stamp, counted))
         self._write(resolved)
 
     def _on_end_of_run(self, data: bytes) -> None:
-        """The sim's end-of-run announcement (protocol.EndOfRun): what the bag must hold to be complete."""
+        """The end-of-run announcements (protocol.EndOfRun): the sim's (what the bag must hold to be complete) and
+        the controller's answer (its totals)."""
         from diagnostic_msgs.msg import DiagnosticArray
 
         try:
@@ -331,31 +355,50 @@ class RecorderNode(Node):
         except Exception:  # noqa: BLE001 - malformed: recorded as it is, not used
             return
         for status in msg.status:
-            if status.name == END_OF_RUN_STATUS:
-                end = EndOfRun.from_values({kv.key: kv.value for kv in status.values})
-                if end is not None and self.end is None:
-                    self.end, self._end_s = end, time.monotonic()
-                    self._progress = (self.received, self._end_s)
-                    self.get_logger().info(f"the sim announced the end of the run ({end.reason}): "
-                                           + ", ".join(f"{t} {n}" for t, n in sorted(end.published.items())))
+            if status.name not in (END_OF_RUN_STATUS, CONTROLLER_END_STATUS):
+                continue
+            end = EndOfRun.from_values({kv.key: kv.value for kv in status.values})
+            if end is None:
+                continue
+            totals = ", ".join(f"{t} {n}" for t, n in sorted(end.published.items()))
+            if status.name == CONTROLLER_END_STATUS:
+                self.ctrl_end = end  # (the newest: a restarted controller's totals are its own)
+                self.get_logger().info(f"the controller announced its totals: {totals}")
+            elif self.end is None:
+                self.end, self._end_s = end, time.monotonic()
+                self._progress = (self.received, self._end_s)
+                self.get_logger().info(f"the sim announced the end of the run ({end.reason}): {totals}")
+
+    def announced(self) -> dict[str, int]:
+        """The announced totals of the recorded streams (the sim's, and the controller's once it answered)."""
+        out = {}
+        for end in (self.end, self.ctrl_end):
+            if end is not None:
+                out.update({canonical(t): n for t, n in end.published.items()  # (an older sim: relative names)
+                            if canonical(t) in self._record})
+        return out
+
+    def _waiting_for_controller(self) -> bool:
+        """After the sim's announcement: the controller's totals are still to come (a controller was seen)."""
+        return self.ctrl_end is None and any(t in self._tracks for t in (JOINT_COMMANDS_ABS, INTERNALS_ABS))
 
     def missing(self) -> dict[str, int]:
-        """After an announcement: per recorded stream, the messages the bag does not hold yet ({} = complete)."""
-        end = self.end
-        if end is None:
+        """After the sim's announcement: per announced stream, the messages still to come: its partner's numbering
+        has not reached the announced total yet ({} = nothing more to wait for)."""
+        if self.end is None:
             return {}
         out = {}
-        for topic, n in end.published.items():
-            topic = canonical(topic)  # (an older sim announced the relative names)
-            if topic not in self._record:
-                continue
+        for topic, n in self.announced().items():
             tracks = self._tracks.get(topic)
             have = (tracks.partner_last if tracks is not None else None) or 0
             if have < n:
                 out[topic] = n - have
+        end = self.end
+        counted = self.ctrl_end.published if self.ctrl_end is not None else {}
         if end.mode == "lockstep" and end.last_stamp_ns is not None:
-            for topic in _ANSWERS:
-                if topic in self._record and self._answered_ns.get(topic, -1) < end.last_stamp_ns:
+            for topic in _ANSWERS:  # (without the controller's totals: its answer to the last state at least)
+                if (topic in self._record and topic not in counted
+                        and self._answered_ns.get(topic, -1) < end.last_stamp_ns):
                     out[topic] = 1  # the answer to the last state (at least one message)
         return out
 
@@ -375,7 +418,7 @@ class RecorderNode(Node):
         """Store resolved messages: bag time = the header stamp when it agrees with the sim time at publication
         (or that time is unknown), else that time; a message with neither is dropped (counted)."""
         tol = self._tol_ns
-        for t_pub, (conn, payload, stamp) in resolved:
+        for t_pub, (conn, payload, stamp, counted) in resolved:
             if t_pub is None:
                 if stamp is None:
                     self._drop(conn.topic)
@@ -384,6 +427,8 @@ class RecorderNode(Node):
             else:
                 t = stamp if stamp is not None and abs(stamp - t_pub) <= tol else t_pub
             self.bag.write(conn, t, payload)
+            if counted and not self.bag.failure:
+                self.kept[self._canon[conn.topic]] += 1
 
     # -- housekeeping (10 Hz wall timer) --------------------------------------------------------------
     def _tick(self) -> None:
@@ -406,7 +451,7 @@ class RecorderNode(Node):
                 if self.end is not None:
                     self._check_end(now)
                 elif self._clock_seen_publisher and pubs == 0 and self.stamper.last_clock is not None:
-                    self.finished, self.finish_reason = True, "the sim exited without announcing the end of the run"
+                    self.finished = True  # (the drain may still deliver its announcement: account())
         self.bag.tick(now)
         # Messages waiting for a /clock that does not come (sim paused or gone): resolve after 0.5 s.
         if self.stamper.pending:
@@ -428,23 +473,51 @@ class RecorderNode(Node):
                         self.get_logger().warn(str(err))
 
     def _check_end(self, now: float) -> None:
-        """After the sim's announcement: finished once the bag holds the whole run, or once the missing messages
-        stopped coming (``end_timeout_s`` without any message, at most END_MAX_S): then they are lost."""
+        """After the sim's announcement: finished once every announced stream's partner reached its total (and the
+        controller's totals came, when a controller was seen), or once the missing messages stopped coming
+        (``end_timeout_s`` without any message, at most END_MAX_S). The losses are counted by :meth:`account`."""
         missing = self.missing()
-        if not missing:
-            self.finished, self.finish_reason = True, f"the run ended ({self.end.reason}), every message recorded"
-            self.cutoff_src_ns = time.time_ns()  # the drain takes what is still queued, nothing newer
-            return
         if self.received != self._progress[0]:
             self._progress = (self.received, now)
+        if not missing and not self._waiting_for_controller():
+            self.finished = True
+            self.cutoff_src_ns = time.time_ns()  # the drain takes what is still queued, nothing newer
+            return
         if now - self._progress[1] < self.p["end_timeout_s"] and now - self._end_s < END_MAX_S:
             return
-        for topic, n in missing.items():
-            self.lost[topic] = self.lost.get(topic, 0) + n
-        self.incomplete = ", ".join(f"{t} {n}" for t, n in sorted(missing.items()))
-        self.get_logger().error(f"the run ended but these messages never came (lost): {self.incomplete}")
-        self.finished, self.finish_reason = True, f"the run ended ({self.end.reason}), messages missing"
+        if missing:
+            self._gave_up = missing
+            self.get_logger().error("the run ended but these messages never came: "
+                                    + ", ".join(f"{t} {n}" for t, n in sorted(missing.items())))
+        if self._waiting_for_controller():
+            self.get_logger().warn("the controller did not announce its totals: its streams' losses are the gaps "
+                                   "in their numbering")
+        self.finished = True
         self.cutoff_src_ns = time.time_ns()
+
+    def account(self) -> None:
+        """The losses, once the recording is over: per announced stream exactly ``published − recorded``
+        (protocol.lost_exactly: every message of the run the bag does not hold, whether DDS never delivered it,
+        it came before the recorder joined, or it was refused or dropped here); on other streams the gaps in
+        their writers' numbering (SeqTracks). Sets :attr:`incomplete` (one line, '' = nothing lost) and the
+        finish reason (unless a signal stopped the recording)."""
+        self._write(self.stamper.flush())
+        self.published = self.announced()
+        for topic, n in self._gave_up.items():  # a stream without a total: what the end wait gave up on
+            if topic not in self.published:
+                self.lost[topic] = self.lost.get(topic, 0) + n
+        self.lost.update(lost_exactly(self.published, self.kept))
+        self.lost = lost = {t: n for t, n in self.lost.items() if n}  # (wmm.published names the streams covered)
+        self.incomplete = ", ".join(f"{t} {n} of {self.published[t]}" if t in self.published else f"{t} {n}"
+                                    for t, n in sorted(lost.items()))
+        if self.finish_reason == "signal":
+            return
+        if self.end is None:
+            self.finish_reason = "the sim exited without announcing the end of the run" if self.finished else ""
+        elif lost:
+            self.finish_reason = f"the run ended ({self.end.reason}); INCOMPLETE, lost: {self.incomplete}"
+        else:
+            self.finish_reason = f"the run ended ({self.end.reason}), every message recorded"
 
     def _fetch_params(self) -> None:
         for name, client in self._param_clients.items():
@@ -477,13 +550,16 @@ class RecorderNode(Node):
         """Resolve what is pending, then write the index and metadata.yaml (the summary: :meth:`_store_summary`)."""
         if not self.bag.is_open:
             return
-        self._write(self.stamper.flush())
+        self.account()
         missing = sorted(set(self._param_clients) - set(self._params))
         if missing:
             self.get_logger().warn(f"parameters of {', '.join(missing)} not fetched (node not running?)")
         self.bag.close()
         counts = ", ".join(f"{t} {n}" for t, n in sorted(self.bag.counts.items()))
-        self.get_logger().info(f"wrote {self.bag.path} ({self.finish_reason or 'stopped'}): {counts}")
+        log = self.get_logger().error if self.incomplete else self.get_logger().info
+        log(f"wrote {self.bag.path} ({self.finish_reason or 'stopped'}): {counts}"
+            + (f"; INCOMPLETE, lost: {self.incomplete}" if self.incomplete and "INCOMPLETE" not in self.finish_reason
+               else ""))
 
     def _store_summary(self) -> None:
         """The run's summary in custom_data, just before the bag closes (also when writing failed)."""
@@ -492,18 +568,22 @@ class RecorderNode(Node):
             self.bag.set_custom_data("wmm.wall_s", repr((last[0] - first[0]) * 1e-9))
             self.bag.set_custom_data("wmm.sim_time_s", repr([first[1] * 1e-9, last[1] * 1e-9]))
         for key, value in (("wmm.lost", self.lost), ("wmm.refused", self.refused), ("wmm.foreign", self.foreign),
-                           ("wmm.dropped", self.dropped), ("wmm.unwritten", self.bag.unwritten)):
+                           ("wmm.dropped", self.dropped), ("wmm.unwritten", self.bag.unwritten),
+                           ("wmm.published", self.published), ("wmm.kept", self.kept)):
             self.bag.set_custom_data(key, json.dumps(value, sort_keys=True))
         end = self.end
         self.bag.set_custom_data("wmm.end_of_run", json.dumps(
             None if end is None else {"mode": end.mode, "reason": end.reason, "last_stamp_ns": end.last_stamp_ns,
-                                      "published": end.published, "missing": self.incomplete}, sort_keys=True))
+                                      "published": end.published, "missing": self.incomplete,
+                                      "controller_published": None if self.ctrl_end is None
+                                      else self.ctrl_end.published}, sort_keys=True))
 
 
 def _drain(executor, node: RecorderNode, stops: list[int]) -> None:
     """Take what DDS has already delivered: until nothing came for drain_s, or (after a signal, the stack
     still running) until messages published after the request arrive on the subscriptions; at most 10 s."""
-    idle_s, t_end = node.p["drain_s"], time.monotonic() + 10.0
+    idle_s = node.p["drain_s"]  # (a recorder far behind a sim that exited drains its backlog: while it progresses)
+    t_end = time.monotonic() + (10.0 if stops[0] else END_MAX_S)
     if stops[0]:
         node.cutoff_src_ns = time.time_ns()
     caught_up = 5 * len(node._subs)

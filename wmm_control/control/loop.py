@@ -14,6 +14,9 @@ comes in as serialized messages (:mod:`wmm_control.wire`) with their DDS publica
 - **realtime** (:meth:`on_timer`, at ``rate_hz`` of the host's timer): the law on the newest state, or zero
   effort when that state is older than ``state_timeout``, invalid, or not covered by the window; nothing is
   published before the first tick (the realtime sim waits for that answer to t = 0 before it steps).
+- **The end of a run** (:meth:`end_run`, on the sim's end-of-run announcement): nothing more is published for
+  that run (a command after it would serve no sim and spoil the totals the controller announces); the next
+  sim that pairs (a new run) is answered again.
 - Sim time going backwards (the sim was reset) resets the adaptive state; an accepted parameter set is applied
   atomically at the next tick; a tick whose τ_cmd is non-finite (the law answers zero effort and does not
   advance its state) is a law failure, counted and logged rate-limited with the first non-finite signal.
@@ -146,6 +149,8 @@ class ControlLoop:
         self.js_partner = Partner(max_gap=gap, timeout_s=STATE_PARTNER_TIMEOUT_S)
         self.odom_partner = Partner(max_gap=gap, timeout_s=STATE_PARTNER_TIMEOUT_S)
         self.ref_partner = Partner(max_gap=2**62, timeout_s=REFERENCE_PARTNER_TIMEOUT_S)
+        self.ended = False  # the run is over (end_run): nothing is published until a new sim pairs
+        self._ended_pairings = 0
 
     # -- the law tick ---------------------------------------------------------------------------------------
     def law_step(self, t: float, q, v, y_d, yd_dot, yd_ddot):
@@ -181,6 +186,8 @@ class ControlLoop:
 
     def _tick(self, t_ns: int, ref) -> None:
         """One control period of the law on the stored state; the command, then the internals."""
+        if self.ended:
+            return
         self.stats.start()
         try:
             tau, diag = self.law_step(t_ns * 1e-9, self._q, self._v, ref[0], ref[1], ref[2])
@@ -202,6 +209,17 @@ class ControlLoop:
         self._e_buf[:] = diag.e
         self.e_last, self.t_last = self._e_buf, t_ns * 1e-9
         self.stats.stop()
+
+    @property
+    def answered_ns(self) -> int | None:
+        """The stamp of the state answered last (None before the first answer)."""
+        return self._answer_ns
+
+    def end_run(self) -> None:
+        """The sim announced the end of the run: publish nothing more for it (module docstring)."""
+        self.ended = True
+        self._ended_pairings = self.js_partner.pairings
+        self.pending_ns = None  # a state waiting for its window is not answered any more
 
     def _answer(self, t_ns: int, tau: np.ndarray | None) -> None:
         """The command answering the state of t_ns (None = zero effort), echoing its sequence number."""
@@ -242,6 +260,8 @@ class ControlLoop:
         if not self.js_partner.admit(seq, self.clock()):
             self.reject(Reason.FOREIGN_PUBLISHER)
             return
+        if self.ended and self.js_partner.pairings != self._ended_pairings:
+            self.ended = False  # a new sim paired: a new run
         reason = self.decoder.read_joint_states(msg)
         if reason:
             self.reject(reason)
@@ -277,6 +297,9 @@ class ControlLoop:
             self._fresh_odom = odom_ns is not None and (js_ns is None or odom_ns > js_ns)
             return
         self._fresh_js = self._fresh_odom = False
+        if self.ended:
+            self.events.add("state_after_end")
+            return
         t_ns, ok = dec.js_ns, dec.valid()
         if self.mode == "lockstep":
             self._lockstep_state(t_ns, ok)
@@ -370,8 +393,8 @@ class ControlLoop:
     def on_timer(self, now_ns: int) -> None:
         """Realtime: the law at rate_hz on the newest state, or zero effort (stale / invalid / no window);
         ``now_ns`` is the tick's time (sim time, or the node clock)."""
-        if self.state_ns is None:
-            return  # nothing received yet: the sim's watchdog holds zero effort
+        if self.state_ns is None or self.ended:
+            return  # nothing received yet (the sim's watchdog holds zero effort), or the run is over
         t_ns = self.state_ns
         self.stale = now_ns - t_ns > self.state_timeout * 1e9
         if self.ticks == 0 and (self.stale or not self.state_ok):
@@ -403,7 +426,7 @@ class ControlLoop:
         """No state for a while on the wall clock (the sim died or stalled; with it sim time and the realtime
         timer stop): True. Realtime, after the first tick, that is zero effort now (``silent_sim``)."""
         silent = self.state_wall is not None and now_s - self.state_wall > max(self.state_timeout, report_period_s)
-        if silent and self.mode == "realtime" and self.ticks:
+        if silent and self.mode == "realtime" and self.ticks and not self.ended:
             self.stale = True
             self.events.add("silent_sim")
             self._answer(self.state_ns, None)

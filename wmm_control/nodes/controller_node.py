@@ -14,6 +14,10 @@ ticks is the loop's (its module docstring, and docs/protocol.md):
   ticked as soon as the state of its tick time arrives; a wall-clock timer with ``use_sim_time:=false``) runs the
   law on the newest state (depth-1 readers: never a backlog). Ticks on a state more than two periods old and
   skipped ticks are reported (WARN above 1 %, ERROR above 10 % of the ticks of a report).
+- **The end of a run**: on the sim's end-of-run announcement (/diagnostics, protocol.EndOfRun) the controller
+  answers the last state (or waits at most ``END_ANSWER_WAIT_S`` for it), stops publishing for that run
+  (ControlLoop.end_run) and announces its totals, ``wmm_controller: end_of_run``: per stream, the samples its
+  writers published. A recorder's loss on those streams is then exact (published − recorded).
 - ``ros2 param set``: the complete new parameter set is validated first (types and ranges, then the law's own
   ``configure`` on a copy of the controller: lengths, signs, SPR (48); then (17) for the current error with the
   new envelope) and refused with the reason, or accepted and applied at the next tick. Parameters that are not
@@ -39,6 +43,7 @@ from wmm_control.errors import ConfigError
 from wmm_control.model.loaded import load_robot
 from wmm_control.model.robot import build_robot
 from wmm_control import topics
+from wmm_control.topics import canonical
 from wmm_control.nodes import qos, rclpy_compat
 from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.nodes.graph import clock_error
@@ -48,7 +53,7 @@ from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
 from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock
 from wmm_control.nodes.spin import HotCallbackGroup, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
-from wmm_control.protocol import Reason
+from wmm_control.protocol import CONTROLLER_END_STATUS, END_OF_RUN_STATUS, EndOfRun, Reason
 
 __all__ = ["ControllerNode", "main"]
 
@@ -57,6 +62,8 @@ DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
 CLOCK_POLL_PERIOD_S = 0.01  # [s, wall] lockstep: how often the node clock is set from the state stamps
 REALTIME_PRIORITY = 15  # realtime: SCHED_FIFO priority of the node's thread where permitted (below the sim's 20)
 LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)  # the loop's report levels
+END_ANSWER_WAIT_S = 1.0  # [s, wall] after the sim's end of run, the longest wait for the last state's answer
+END_CHECK_PERIOD_S = 0.05  # [s, wall] how often a pending end of run is looked at
 
 
 def _seq(info) -> int | None:
@@ -71,14 +78,24 @@ class _Outbox:
         self._cmd, self._encode = cmd_pub.publish, command.encode
         self._int, self._internals = int_pub.publish, internals.encode
         self._array_pub, self._array = array_pub, array
+        self.n_commands = self.n_internals = 0  # samples published (each writer's last sequence number)
 
     def command(self, t_ns: int, echo: int, tau) -> None:
         self._cmd(self._encode(t_ns, echo, tau))
+        self.n_commands += 1
         if self._array_pub is not None:
             self._array_pub.publish(self._array.encode(tau))
 
     def internals(self, t_ns: int, y_d, diag, tau, law_failures: int) -> None:
         self._int(self._internals(t_ns, y_d, diag, tau, law_failures=law_failures))
+        self.n_internals += 1
+
+    def published(self) -> dict[str, int]:
+        """Per stream (absolute names, as the sim announces them), the samples published so far."""
+        out = {canonical(topics.JOINT_COMMANDS): self.n_commands, canonical(topics.INTERNALS): self.n_internals}
+        if self._array_pub is not None:
+            out[canonical(topics.COMMANDS)] = self.n_commands
+        return out
 
 
 class ControllerNode(Node):
@@ -111,7 +128,7 @@ class ControllerNode(Node):
             if P["command_array"] else None
         int_pub = self.create_publisher(JointState, topics.INTERNALS, qos.INTERNALS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)
-        outbox = _Outbox(cmd_pub, JointCommandEncoder(order, self.actuators), int_pub,
+        self.outbox = outbox = _Outbox(cmd_pub, JointCommandEncoder(order, self.actuators), int_pub,
                          InternalsEncoder(self.outputs, self.actuators, self.ctrl.n_alpha, order),
                          array_pub, CommandEncoder(order) if array_pub is not None else None)
         self.loop = ControlLoop(self.ctrl, outputs=self.outputs, nq=desc.nq, mode=self.mode,
@@ -145,6 +162,12 @@ class ControllerNode(Node):
             # node clock (it only stamps /diagnostics): no /clock subscription, no wake-up per step for it
             loop.on_state = StateClock(self, period_s=CLOCK_POLL_PERIOD_S).on_state
         self.hot_subscriptions = hot  # served by nodes.spin.HotLoop under `ros2 run`
+        self.sim_end: EndOfRun | None = None  # the sim's end-of-run announcement, not answered yet
+        self._sim_end_s = 0.0
+        self.announced = 0  # end-of-run announcements made
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS_QOS,
+                                 raw=True)
+        self.create_timer(END_CHECK_PERIOD_S, self._check_end, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"{self.ctrl.name} at {P['rate_hz']:g} Hz ({self.mode}), outputs {self.outputs}, "
                                f"actuators {self.actuators}")
@@ -170,6 +193,51 @@ class ControllerNode(Node):
 
     def _on_timer(self) -> None:
         self.loop.on_timer(self._now_ns())
+
+    # -- the end of a run -----------------------------------------------------------------------------------------
+    def _on_diagnostics(self, raw: bytes) -> None:
+        if END_OF_RUN_STATUS.encode() not in raw:  # (about 1 Hz per node: only the announcement is parsed)
+            return
+        try:
+            msg = deserialize_message(raw, DiagnosticArray)
+        except Exception:  # noqa: BLE001 - malformed: not an announcement
+            return
+        for status in msg.status:
+            if status.name == END_OF_RUN_STATUS and not self.loop.ended:
+                end = EndOfRun.from_values({kv.key: kv.value for kv in status.values})
+                if end is not None:
+                    self.sim_end, self._sim_end_s = end, time.monotonic()
+                    self._check_end()
+
+    def _check_end(self) -> None:
+        """Announce once the last state is answered (or END_ANSWER_WAIT_S passed: it may never come)."""
+        end = self.sim_end
+        if end is None:
+            return
+        answered = self.loop.answered_ns
+        last = end.last_stamp_ns
+        if (last is not None and (answered is None or answered < last)
+                and time.monotonic() - self._sim_end_s < END_ANSWER_WAIT_S):
+            return
+        self.sim_end = None
+        self.loop.end_run()
+        published = self.outbox.published()
+        self.announced += 1
+        done = EndOfRun(self.mode, end.reason, answered, published)
+        self._diag_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), NODE_NAME, LEVELS[0],
+                                                f"end of run ({end.reason})", done.values(),
+                                                name=CONTROLLER_END_STATUS))
+        self.get_logger().info("the sim announced the end of the run: published "
+                               + ", ".join(f"{t} {n}" for t, n in sorted(published.items())))
+
+    def acknowledged(self, timeout_s: float) -> bool:
+        """Wait until every reader acknowledged the controller's /diagnostics (its end-of-run totals): True in time."""
+        from rclpy.duration import Duration
+
+        try:
+            return bool(self._diag_pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
+        except Exception:  # noqa: BLE001 - the context going away at shutdown
+            return False
 
     def _validate(self, cand: dict, changed: set[str]) -> None:
         self.loop.validate(cand, changed)

@@ -14,6 +14,9 @@ a reader of the same participant as the writer publishes it, so the hops cost no
   ahead on it in one thread, every period, with no thread or process hand-over on the critical path. The main thread serves everything else
   (the reference windows, parameters, services, diagnostics).
 
+At the end the process lives on until the controller has answered the sim's end-of-run announcement with its own
+totals (bounded: :data:`END_ANSWER_S`), so that a recorder accounts for the controller's streams exactly.
+
 The controller's parameter changes, /reference windows and diagnostics are then handled on the main thread
 while the stepping thread ticks: a window or a parameter set is handed over as one reference assignment
 (applied at the next tick), as with a separate process.
@@ -22,6 +25,7 @@ while the stepping thread ticks: a window or a parameter set is handed over as o
 from __future__ import annotations
 
 import sys
+import time
 
 from wmm_control.errors import ConfigError
 from wmm_control.nodes import exits
@@ -30,6 +34,7 @@ from wmm_control.nodes.spin import SPIN_SLICE_S, HotLoop, run_main
 __all__ = ["main", "build_stack", "NODE_NAMES"]
 
 NODE_NAMES = ("wmm_sim", "wmm_reference", "wmm_controller")
+END_ANSWER_S = 3.0  # [s, wall] after the sim's end, the longest wait for the controller's totals to be acknowledged
 
 
 def build_stack(context=None):
@@ -59,9 +64,19 @@ def build_stack(context=None):
 
 
 def _spin(executor, nodes) -> int:
-    """Serve the stack until the sim finishes, a stop request or a shutdown (module docstring); the sim's exit
-    code."""
+    """Serve the stack until the sim finishes, a stop request or a shutdown, then until the controller announced its
+    totals (module docstring); the sim's exit code."""
     controller, _, sim = nodes
+    code = _spin_run(executor, controller, sim)
+    if sim.finished.done() and not exits.requested():
+        deadline = time.monotonic() + END_ANSWER_S
+        while sim.context.ok() and not controller.announced and time.monotonic() < deadline and not exits.requested():
+            executor.spin_once(timeout_sec=0.05)
+        controller.acknowledged(max(deadline - time.monotonic(), 0.0))
+    return code
+
+
+def _spin_run(executor, controller, sim) -> int:
     ctrl_subs = list(controller.hot_subscriptions)
     if sim.mode == "lockstep":
         loop = HotLoop(executor, [*sim.hot_subscriptions, *ctrl_subs])

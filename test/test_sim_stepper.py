@@ -767,3 +767,28 @@ def test_the_report_carries_the_loop_state_and_the_counters(rig):
     assert (v["sim_time_s"], v["steps"], v["paused"], v["waiting_for"]) == ("0.001000", "1", "False", "")
     assert v["rejected/command_malformed"] == "1" and v["step_count"] == "1" and v["clock_error"] == ""
     assert [k for k, _ in values][:2] == ["sim_time_s", "steps"]  # (the node puts mode, plant in between)
+
+
+def test_realtime_not_held_is_a_warn_or_error_with_the_measured_rate_and_the_run_rate(rig):
+    """The report measures steps per wall second between two reports against 1/dt: 1000 of 1000 is OK, 950 a WARN
+    and 812 an ERROR ("realtime not held: 812 of 1000 steps/s"); the run's own rate (start to end) is what the
+    end-of-run announcement carries. Lockstep has no such rate."""
+    r = _running_realtime(rig)
+    r.clock.tick = 0.0  # wall time moves only when told: exactly 1 s per window
+    st_ = r.stepper
+    nominal = 1e9 / r.dt
+    assert r.stepper.report(r.clock())[0] == OK  # the first report marks the window
+    for steps, level in ((nominal, OK), (0.95 * nominal, WARN), (0.812 * nominal, ERROR)):
+        for _ in range(int(steps)):
+            st_.on_deadline()
+        r.clock.advance(1.0)
+        lv, message, values = st_.report(r.clock())
+        v = dict(values)
+        rate = float(v["steps_per_s"])
+        assert abs(rate - steps) < 0.5 and float(v["nominal_steps_per_s"]) == nominal
+        assert lv == level, (steps, message)
+        if level != OK:
+            assert message == f"realtime not held: {steps:.0f} of {nominal:g} steps/s"
+    held = st_.run_steps_per_s()
+    assert held is not None and abs(held - st_.k / (r.clock() - st_.t_run0)) < 1.0 and held < nominal
+    assert rig("lockstep").stepper.run_steps_per_s() is None

@@ -42,6 +42,7 @@ Every node applies the same rules (docs/protocol.md is the contract in prose):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -231,11 +232,15 @@ class EndOfRun:
     reason: str  # "finished" | "plant_error" | "stopped"
     last_stamp_ns: int | None  # stamp of the last state published (None: none was)
     published: dict[str, int] = field(default_factory=dict)  # topic -> samples its writer published
+    steps_per_s: float | None = None  # realtime: the steps per wall second the run held (the sim's)
+    nominal_steps_per_s: float | None = None  # ... and 1/dt
 
     def values(self) -> list[tuple[str, str]]:
         """The status' key-value pairs."""
         last = "" if self.last_stamp_ns is None else str(self.last_stamp_ns)
-        return [("mode", self.mode), ("reason", self.reason), ("last_stamp_ns", last),
+        rates = [] if self.steps_per_s is None else [("steps_per_s", f"{self.steps_per_s:.1f}"),
+                                                     ("nominal_steps_per_s", f"{self.nominal_steps_per_s:g}")]
+        return [("mode", self.mode), ("reason", self.reason), ("last_stamp_ns", last), *rates,
                 *((f"{_PUBLISHED}{t}", str(n)) for t, n in sorted(self.published.items()))]
 
     @classmethod
@@ -246,7 +251,11 @@ class EndOfRun:
             published = {k[len(_PUBLISHED):]: int(v) for k, v in values.items() if k.startswith(_PUBLISHED)}
             if any(n < 0 for n in published.values()):
                 return None
-            return cls(values["mode"], values.get("reason", ""), int(last) if last else None, published)
+            rate, nominal = values.get("steps_per_s"), values.get("nominal_steps_per_s")
+            rates = (float(rate), float(nominal)) if rate and nominal else (None, None)
+            if rates[0] is not None and not all(math.isfinite(x) and x >= 0 for x in rates):
+                rates = (None, None)
+            return cls(values["mode"], values.get("reason", ""), int(last) if last else None, published, *rates)
         except (KeyError, ValueError):
             return None
 

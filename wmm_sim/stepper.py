@@ -51,6 +51,7 @@ COMMAND_WINDOW = 64  # the partner's next sequence numbers a stamped command may
 COMMAND_PARTNER_TIMEOUT_S = 1.0  # [s, wall] a controller silent this long is given up (a restarted one pairs)
 STALL_REPORT_S = 1.0  # [s, wall] a state unanswered this long is a WARN in the report
 OK, WARN, ERROR = 0, 1, 2  # report levels (diagnostic_msgs/DiagnosticStatus' values)
+RATE_WARN, RATE_ERROR = 0.99, 0.90  # realtime: steps per wall second below this fraction of 1/dt: WARN, ERROR
 
 
 class SimOutbox(Protocol):
@@ -163,6 +164,9 @@ class SimStepper:
         self.step_taken_s = self.step_done_s = float("nan")  # realtime: that command's arrival, the step's end
         self._ahead: tuple | None = None  # realtime: (t_ns, payload | None) of a step taken ahead
         self.deadline_ns = 0  # realtime: the deadline [ns, monotonic] of the period being published
+        self._rate_mark: tuple[int, float] | None = None  # realtime: (k, wall [s]) at the last report
+        self.t_run0: float | None = None  # realtime: [s, clock] the run started stepping
+        self.t_run1: float | None = None  # ... and ended
         self.watchdog_active = False
         self.watchdog_steps = 0  # realtime: steps of zero effort by the watchdog (since the start)
 
@@ -223,6 +227,8 @@ class SimStepper:
         if self.finished:
             return
         self.finished = True
+        if self.t_run0 is not None:
+            self.t_run1 = self.clock()
         self.pending.clear()
         self._ahead = None
         for obs in self.observers:
@@ -289,6 +295,7 @@ class SimStepper:
             self._start_realtime()
 
     def _start_realtime(self) -> None:
+        self.t_run0 = self.clock()
         self.started = True
         self.waiting_for = ""
         self.pending.clear()
@@ -501,9 +508,32 @@ class SimStepper:
         return True, "reset to q0, t = 0"
 
     # -- the report -----------------------------------------------------------------------------------------
+    @property
+    def nominal_steps_per_s(self) -> float:
+        return 1e9 / self.dt_ns
+
+    def run_steps_per_s(self) -> float | None:
+        """Realtime: the steps per wall second the run held, from its start to its end (or now); None before the
+        start or in lockstep. (A pause counts as time not stepped: ~/pause is a user's choice, not a lag.)"""
+        if self.mode != "realtime" or self.t_run0 is None:
+            return None
+        wall = (self.t_run1 if self.t_run1 is not None else self.clock()) - self.t_run0
+        return self.k / wall if wall > 0 else None
+
+    def _rate(self, now_s: float) -> float | None:
+        """Realtime: steps per wall second since the last report (None: not measurable, e.g. paused)."""
+        mark, self._rate_mark = self._rate_mark, ((self.k, now_s) if self.mode == "realtime" and self.started
+                                                  and not self.paused and not self.finished else None)
+        if mark is None or self._rate_mark is None or now_s <= mark[1]:
+            return None
+        return (self.k - mark[0]) / (now_s - mark[1])
+
     def report(self, now_s: float, *, clock_error: str = "") -> tuple[int, str, list[tuple[str, str]]]:
-        """(level, message, key-values) of the sim's loop now, the /diagnostics status (rtf from the host)."""
+        """(level, message, key-values) of the sim's loop now, the /diagnostics status (rtf from the host).
+        Realtime: the steps per wall second since the last report (``steps_per_s``) against 1/dt: a rate below
+        RATE_WARN (RATE_ERROR) of it is a WARN (ERROR), "realtime not held: 812 of 1000 steps/s"."""
         pend = self.pending
+        rate = self._rate(now_s)
         waited = now_s - pend.since_s if pend.waiting else 0.0
         values = [("sim_time_s", f"{self.k * self.plant.dt:.6f}"), ("steps", str(self.k)),
                   ("paused", str(self.paused)), ("waiting_for", self.waiting_for),
@@ -511,9 +541,15 @@ class SimStepper:
                   ("answer_wait_s", f"{waited:.3f}"), ("controller_pairings", str(self.jcmd_partner.pairings)),
                   ("clock_error", clock_error), *self.stats.report(), *self.rejected.items_as("rejected"),
                   *self.events.items_as("events")]
+        nominal = self.nominal_steps_per_s
+        if rate is not None:
+            values += [("steps_per_s", f"{rate:.1f}"), ("nominal_steps_per_s", f"{nominal:g}")]
         level, message = OK, "running"
         if clock_error:
             level, message = ERROR, clock_error
+        elif rate is not None and rate < RATE_WARN * nominal:
+            level = ERROR if rate < RATE_ERROR * nominal else WARN
+            message = f"realtime not held: {rate:.0f} of {nominal:g} steps/s"
         elif self.waiting_for:
             level, message = WARN, f"waiting for {self.waiting_for}"
         elif waited > STALL_REPORT_S and not self.paused:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from wmm_control.bag.errors import BagError
+from wmm_control.bag.recording import recording_report
 from wmm_control.bag.figures import comparison_figure, make_figures
 from wmm_control.bag.reader import read_bag
 from wmm_control.bag.summary import compare_ratios
@@ -122,11 +123,12 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
         br = read_bag(path, scenario=given, overrides=list(overrides))
         scn = br.scenario  # the recorded parameters, else the given scenario; --set on top
         notes = list(br.notes)
-        if any(br.lost.values()):
-            notes.append(f"the recorder reported lost messages: {br.lost}")
-        problem = None if br.complete else _incomplete(br)
-        return Run(path, "bag", br.name, scn, br.ts, br.outputs, br.actuators, bag_metrics(br, scn), notes,
-                   br.counts, problem, robot=br.robot)
+        rec = recording_report(br.custom)  # the recorder's accounting and the rate held: the same numbers as its log
+        problems = [p for p in (None if br.complete else _incomplete(br), rec.problem) if p]
+        metrics = bag_metrics(br, scn)
+        metrics.update(rec.metrics)
+        return Run(path, "bag", br.name, scn, br.ts, br.outputs, br.actuators, metrics, notes,
+                   br.counts, "; ".join(problems) or None, robot=br.robot)
     if _holds_bag_files(path):
         raise BagError(f"{path} has no metadata.yaml (the recorder was cut off?): repair it with "
                        f"`wmm bag repair {path}`")

@@ -575,6 +575,7 @@ class RecorderNode(Node):
         self.bag.set_custom_data("wmm.end_of_run", json.dumps(
             None if end is None else {"mode": end.mode, "reason": end.reason, "last_stamp_ns": end.last_stamp_ns,
                                       "published": end.published, "missing": self.incomplete,
+                                      "steps_per_s": end.steps_per_s, "nominal_steps_per_s": end.nominal_steps_per_s,
                                       "controller_published": None if self.ctrl_end is None
                                       else self.ctrl_end.published}, sort_keys=True))
 

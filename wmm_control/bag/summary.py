@@ -47,6 +47,11 @@ def summary_table(m: dict) -> str:
                      f"{m['zero_effort_ticks']} states at zero effort, {100 * m['late_command_fraction']:.1f} % "
                      f"answered late or not at all; sim time {m['sim_time_s']:.3f} s of {m['scenario_duration_s']:g} s"
                      + ("" if m["complete"] else " — INCOMPLETE"))
+    if "recording_lost" in m:  # a bag: what its recording holds (bag.recording)
+        rate = (f" · realtime {'held' if m['realtime_held'] else 'NOT held'}: {m['realtime_steps_per_s']:.0f} of "
+                f"{m['nominal_steps_per_s']:g} steps/s" if "realtime_steps_per_s" in m else "")
+        lines.append(("recording: every message of the run" if m["recording_complete"] else
+                      f"recording: INCOMPLETE, {m['recording_lost']} messages of the run not recorded") + rate)
     slip = [k for k in SLIP_METRICS if k in m]
     if slip:
         lines.append("wheel slip, RMS over the run and all wheels [m/s] (0 = the wheels roll without slipping):")
@@ -57,7 +62,9 @@ def summary_table(m: dict) -> str:
     return "\n".join(lines)
 
 
-_KEYS = {"scenario", "controller", "plant", "duration_s", "dt_s", "steps", "outputs", "actuators", "ppf_violations",
+_RECORDING_KEYS = {"recording_lost", "recording_complete", "realtime_steps_per_s", "nominal_steps_per_s",
+                   "realtime_held"}
+_KEYS = {*_RECORDING_KEYS, "scenario", "controller", "plant", "duration_s", "dt_s", "steps", "outputs", "actuators", "ppf_violations",
          "ppf_min_margin", "rms_error", "rms_error_transient", "rms_error_steady", "max_abs_error_steady",
          "max_abs_torque", "saturation_fraction", "finite", "wall_s", "realtime_factor"}
 

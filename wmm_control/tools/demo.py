@@ -33,6 +33,7 @@ __all__ = ["add_arguments", "main", "DEFAULT_CONFIG"]
 DEFAULT_CONFIG = "config/paper_fig5_9.yaml"
 OUT_FILES = ("params.yaml", "metrics.json")  # what the demo writes in DIR (besides bag/, which must not exist)
 OUT_DIRS = ("figures", "logs")
+RECORDER_END_WAIT_S = 150.0  # [s, wall] after the sim exited, for the recorder to finish the bag by itself
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -227,7 +228,9 @@ def main(args: argparse.Namespace) -> int:
         problem = _watch(nodes, duration, timeout, args.progress, ns)
         if not problem:
             # The recorder finishes the bag by itself once the sim is gone (stop_on_sim_exit).
-            nodes["recorder_node"].wait(30.0)
+            # It may still be taking a backlog from DDS (a loaded machine) and waits for the announced totals
+            # (bounded by its own end_timeout_s / END_MAX_S): killing it early would lose what it holds in memory.
+            nodes["recorder_node"].wait(RECORDER_END_WAIT_S)
     except KeyboardInterrupt:
         interrupted, problem = True, "interrupted (Ctrl-C)"
     finally:
@@ -265,8 +268,14 @@ def _report(run, out: Path, bag: Path, figures, wall: float, duration: float, st
         print(f"\nlockstep: {steps} steps; " + ", ".join(f"{t} {n}" for t, n in lock.items())
               + (("  (one command per state" + (f", {again} re-offered)" if again else ")")) if ok else "  ← MISMATCH"))
     else:  # realtime: nobody waits for anybody, so no one-to-one count (the summary's "loop:" line has the counts)
-        ok = bool(run.metrics.get("complete", True))
-        print(f"\nrealtime: {steps} steps" + ("" if ok else "  ← INCOMPLETE (the sim stopped early)"))
+        m = run.metrics
+        ok = bool(m.get("complete", True))
+        held = (f"; realtime {'held' if m['realtime_held'] else 'not held'}: {m['realtime_steps_per_s']:.0f} of "
+                f"{m['nominal_steps_per_s']:g} steps/s" if "realtime_steps_per_s" in m else "")
+        print(f"\nrealtime: {steps} steps{held}" + ("" if ok else "  ← INCOMPLETE (the sim stopped early)"))
+    if run.problem:
+        print(f"wmm demo: {run.problem}")
+        ok = False
     for note in run.notes:
         print(f"note: {note}")
     print(f"wall time {wall:.1f} s (stack start to bag closed); bag {size / 1e6:.1f} MB "

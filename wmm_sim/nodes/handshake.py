@@ -89,3 +89,36 @@ class StartGate:
         self._give_way_s = now
         self.clock_error = clock_error(self.node)
         return bool(self.clock_error)
+
+
+class RefusalLinger:
+    """A sim that refuses to start (another sim on the domain) stays idle, reporting the ERROR, until every other
+    node reporting on /diagnostics (the reference, the controller, a monitor; not the sims: both are ``wmm_sim``)
+    has reported a clock error in turn — so that whoever watches the nodes' reports sees the second sim — for at
+    least ``min_s`` and at most ``max_s`` of wall time. (A fixed 2 s was too short on a loaded machine: a node's
+    once-a-second report, or its discovery of the second /clock publisher, came later.)"""
+
+    def __init__(self, node, *, min_s: float, max_s: float) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from wmm_control.nodes import qos
+
+        self.node, self.min_s, self.max_s = node, min_s, max_s
+        self.t0 = time.monotonic()
+        self.seen: set[str] = set()
+        self._sub = node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                                             qos.DIAGNOSTICS_QOS)
+
+    def _on_diagnostics(self, msg) -> None:
+        for status in msg.status:
+            if any(kv.key == "clock_error" and kv.value for kv in status.values):
+                self.seen.add(status.hardware_id)
+
+    def done(self) -> bool:
+        """Whether the sim may exit now."""
+        waited = time.monotonic() - self.t0
+        if waited < self.min_s:
+            return False
+        name = self.node.get_name()
+        reporters = {i.node_name for i in self.node.get_publishers_info_by_topic(topics.DIAGNOSTICS)} - {name}
+        return reporters <= self.seen or waited >= self.max_s

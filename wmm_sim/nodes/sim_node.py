@@ -44,11 +44,11 @@ from wmm_control.params import SCHEMAS
 from wmm_control.topics import publish_every
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.fair_lock import FairLock
-from wmm_sim.nodes.handshake import StartGate
+from wmm_sim.nodes.handshake import RefusalLinger, StartGate
 from wmm_sim.nodes.realtime_thread import SteppingThread
 from wmm_sim.nodes.sim_outbox import DdsSimOutbox
 from wmm_sim.plants import make_plant
-from wmm_sim.stepper import SimStepper
+from wmm_sim.stepper import RATE_WARN, SimStepper
 
 __all__ = ["SimNode", "main"]
 
@@ -56,7 +56,8 @@ NODE_NAME = "wmm_sim"
 HANDSHAKE_PERIOD_S = 0.01  # [s, wall] how often the lockstep start condition is checked
 DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
 END_ACK_STOPPED_S = 2.0  # [s, wall] the end acknowledgement wait when a signal stopped the run
-REFUSE_LINGER_S = 2.0  # [s, wall] a sim refusing to start stays (idle, ERROR) this long before it exits
+REFUSE_LINGER_S = 2.0  # [s, wall] a sim refusing to start stays (idle, ERROR) at least this long before it exits,
+REFUSE_LINGER_MAX_S = 20.0  # ... and at most this long, until every other node reported it (handshake.RefusalLinger)
 
 
 def _seq(info) -> int | None:
@@ -194,11 +195,15 @@ class SimNode(Node):
         self._handshake_timer.cancel()
         self.stepper.pending.clear()
         self._refused = True
-        self.get_logger().error(f"{why}: refusing to start (exiting in {REFUSE_LINGER_S:g} s)")
+        self.get_logger().error(f"{why}: refusing to start (exiting once every node has reported it, in "
+                                f"{REFUSE_LINGER_S:g}–{REFUSE_LINGER_MAX_S:g} s)")
         self.out.status(0, 2, f"not started: {why}", [("sim_time_s", "0.000000"), ("steps", "0")])
-        self._refuse_timer = self.create_timer(REFUSE_LINGER_S, self._end_refused, clock=self._steady)
+        self._linger = RefusalLinger(self, min_s=REFUSE_LINGER_S, max_s=REFUSE_LINGER_MAX_S)
+        self._refuse_timer = self.create_timer(0.1, self._end_refused, clock=self._steady)
 
     def _end_refused(self) -> None:
+        if not self._linger.done():
+            return
         self._refuse_timer.cancel()
         if not self.finished.done():
             self.finished.set_result(False)
@@ -239,6 +244,9 @@ class SimNode(Node):
         k = self.stepper.k
         self.get_logger().info(f"finished: {k} steps ({k * self.plant.dt:.3f} s sim) in {wall:.2f} s "
                                f"wall, {k / max(wall, 1e-9):.0f} steps/s")
+        held, nominal = self.stepper.run_steps_per_s(), self.stepper.nominal_steps_per_s
+        if held is not None and held < RATE_WARN * nominal:
+            self.get_logger().error(f"realtime not held over the run: {held:.0f} of {nominal:g} steps/s")
         self.out.end_of_run(self.stepper, reason)
         if not self.finished.done():
             self.finished.set_result(self.exit_code == 0)
@@ -294,6 +302,8 @@ class SimNode(Node):
         head = [("mode", self.mode), ("plant", self.plant.name), values[0], values[1],
                 ("realtime_factor", f"{rtf:.3f}")]
         self.out.status(self.stepper.k * self.dt_ns, level, message, head + values[2:])
+        if message.startswith("realtime not held"):
+            (self.get_logger().error if level == 2 else self.get_logger().warn)(message, throttle_duration_sec=5.0)
 
 
 def main(args: list[str] | None = None) -> int:

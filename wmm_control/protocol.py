@@ -52,7 +52,8 @@ __all__ = ["Reason", "NS", "stamp_ok", "Partner", "PendingState", "log_due", "ec
 
 NS = 1_000_000_000
 START_SETTLE_S = 0.5  # [s, wall] a start condition (readers matched) must hold this long: DDS matching settles
-END_ACK_TIMEOUT_S = 5.0  # [s, wall] at the end, how long a writer waits for its readers' acknowledgements
+END_ACK_TIMEOUT_S = 20.0  # [s, wall] at the end, how long a writer waits for its readers' acknowledgements (a recorder
+# up to RECORDED_DEPTH behind catches up meanwhile: the writer's history is lost with its process)
 ECHO_WIDTH = 20  # digits of the echo in a command's header.frame_id (a uint64 in decimal, zero-padded)
 
 

@@ -3,7 +3,7 @@
 ROS-free (no rclpy): the recorder and the replay convert these with :mod:`wmm_control.bag.ros`. The names
 are :mod:`wmm_control.topics` (the absolute ``*_ABS`` form: the bag tools' keys).
 The table is the ROS interface contract (README / DESIGN.md "Data flow and timing"):
-the recorded streams RELIABLE, KEEP_LAST 1000 (``RECORDED_DEPTH``), VOLATILE; /diagnostics depth 10;
+the recorded streams RELIABLE, KEEP_LAST 10,000 (``RECORDED_DEPTH``), VOLATILE; /diagnostics depth 10;
 /reference TRANSIENT_LOCAL depth 1, so that a late controller gets the current preview window.
 """
 

@@ -61,10 +61,10 @@ from wmm_control.bag.writer import BagWriter, SimClockStamper
 from wmm_control.config_loader import preflight, read_text
 from wmm_control.errors import ConfigError
 from wmm_control.nodes import rclpy_compat
-from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled
+from wmm_control.nodes.spin import HotCallbackGroup, HotLoop, hot_loop_enabled, own_process, set_realtime_priority
 from wmm_control.params import FLOAT, FLOATS, INT, STR, STRS, BOOL, ParamSpec
 from wmm_control.protocol import (CONTROLLER_END_STATUS, END_OF_RUN_STATUS, EndOfRun, Reason, SeqTracks,
-                                  lost_exactly)
+                                  log_due, lost_exactly)
 from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS,
                                 JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS, canonical)
 from wmm_control.wire.clock import read_clock_ns, read_header_stamp_ns
@@ -96,6 +96,8 @@ RECORDER_PARAMS = [
               "is not used as bag time [s]", 0.0, float("inf")),
     ParamSpec("end_timeout_s", FLOAT, 10.0, "after the sim's end-of-run announcement, give up waiting for missing "
               "messages after this long without progress [s, wall]", 0.0, 600.0),
+    ParamSpec("priority", INT, 5, "SCHED_FIFO priority of the recorder's threads where the OS permits (0 = normal "
+              "scheduling): below the realtime sim's 20 and controller's 15, above every normal process", 0, 99),
     ParamSpec("chunk_s", FLOAT, 0.25, "MCAP chunks span at most this much bag time (each is flushed to disk as it "
               "closes: a kill loses at most the open one) [s]", 0.01, 60.0),
 ]
@@ -113,6 +115,7 @@ PARTNER_WINDOW = 100_000_000
 PARTNER_TIMEOUT_S = 2.0  # [s, wall] a writer silent this long is given up (a restarted node pairs anew)
 END_MAX_S = 120.0  # [s, wall] after an announcement, the longest wait for the missing messages (even with progress)
 PENDING_MAX = 200_000  # messages waiting for their /clock at most (more: dropped, counted)
+HOT_BATCH = 64  # messages taken from one subscription in a row (nodes.spin.HotLoop)
 _ANSWERS = (JOINT_COMMANDS_ABS, INTERNALS_ABS)  # lockstep: the last state's answer and law tick must be in the bag
 
 
@@ -188,6 +191,7 @@ class RecorderNode(Node):
         self._tol_ns = int(self.p["stamp_tolerance_s"] * 1e9)
         self._tracks: dict[str, SeqTracks] = {}
         self.lost: dict[str, int] = {}
+        self._gaps: dict[str, int] = {}  # gaps seen per topic (their log is rate-limited)
         self.foreign: dict[str, int] = {}
         self.refused: dict[str, int] = {}
         self.dropped: dict[str, int] = {}  # no sim time known to place them (a late joiner's first messages)
@@ -208,6 +212,7 @@ class RecorderNode(Node):
         self.finish_reason = ""
         self._t_start = time.monotonic()
         self._clock_seen_publisher = False
+        self._clock_rx = 0.0  # [s, monotonic] when the last /clock was taken
         for topic in sorted(self._record - {CLOCK_ABS}):
             if topic in DEFAULT_TOPICS:
                 self._subscribe(topic, DEFAULT_TOPICS[topic].msgtype)
@@ -299,8 +304,12 @@ class RecorderNode(Node):
             self.arrived[topic] += 1
         if gap:
             self.lost[topic] = self.lost.get(topic, 0) + gap
-            self.get_logger().error(f"{topic}: {gap} message(s) lost before #{seq}")
-            self.bag.set_custom_data("wmm.lost", json.dumps(self.lost, sort_keys=True))  # on disk now (rare)
+            n = self._gaps[topic] = self._gaps.get(topic, 0) + 1
+            if log_due(n):  # rate-limited: a recorder far behind sees thousands of gaps (each line is a /rosout
+                # message it records too: 5,900 of them in one overloaded run)
+                self.get_logger().error(f"{topic}: {gap} message(s) lost before #{seq} ({n} gaps, "
+                                        f"{self.lost[topic]} messages so far)")
+                self.bag.set_custom_data("wmm.lost", json.dumps(self.lost, sort_keys=True))  # on disk now
         if not partner:
             n = self.foreign[topic] = self.foreign.get(topic, 0) + 1
             if n & (n - 1) == 0:
@@ -324,6 +333,7 @@ class RecorderNode(Node):
                 self._refuse(topic, "clock_malformed")  # (either refusal: the recorder counts one key)
                 return
             resolved = self.stamper.clock(src, t)
+            self._clock_rx = time.monotonic()
             if CLOCK_ABS in self._record:
                 self.bag.write(self._connection(CLOCK_ABS), t, data)
                 if counted and not self.bag.failure:
@@ -453,8 +463,9 @@ class RecorderNode(Node):
                 elif self._clock_seen_publisher and pubs == 0 and self.stamper.last_clock is not None:
                     self.finished = True  # (the drain may still deliver its announcement: account())
         self.bag.tick(now)
-        # Messages waiting for a /clock that does not come (sim paused or gone): resolve after 0.5 s.
-        if self.stamper.pending:
+        # Messages waiting for a /clock that does not come (sim paused or gone): resolve after 0.5 s. (Not while
+        # /clock is still arriving: a recorder behind a running sim would place its backlog on an old /clock.)
+        if self.stamper.pending and now - self._clock_rx > 0.5:
             self._write(self.stamper.flush(before_src_ns=time.time_ns() - 500_000_000))
         self._fetch_params()
         waiting = self._record - set(self._subs) - {CLOCK_ABS}  # requested topics of types not known up front
@@ -624,13 +635,19 @@ def main(args: list[str] | None = None) -> int:
         return 2
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    if node.p["priority"]:  # every thread, DDS's receive threads too: a starved receive thread overflows its
+        own_process()       # shared-memory port and the writer repairs only at heartbeat pace (module docstring)
+        set_realtime_priority(node.p["priority"], node.get_logger(), all_threads=True)
     code = 0
     never = Future()
+    loop, looped = None, []
     try:
         while not stops[0] and not node.finished:
             subs = list(node._subs.values())  # noqa: SLF001 - /clock joins once the streams are matched
             if subs and hot_loop_enabled():  # the recorded streams off their own wait set (nodes.spin)
-                HotLoop(executor, subs).spin_until(never, timeout_s=0.1)
+                if subs != looped:  # (rebuilt when a subscription joins: /clock, a discovered topic)
+                    loop, looped = HotLoop(executor, subs, batch=HOT_BATCH), subs
+                loop.spin_until(never, timeout_s=0.5)
             else:
                 executor.spin_once(timeout_sec=0.1)
         if stops[0]:

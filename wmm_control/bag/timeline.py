@@ -14,6 +14,8 @@ takes its header stamp or drops it (counted) — never bag time 0 for a message 
 from __future__ import annotations
 
 import bisect
+import heapq
+import itertools
 
 __all__ = ["SimClockStamper"]
 
@@ -25,6 +27,10 @@ class SimClockStamper:
     :meth:`flush` is called; :meth:`clock` and :meth:`stamp` return the ``(t_ns, item)`` pairs that became
     resolved, in publication order. ``t_ns`` is None where the sim time in force is unknown.
 
+    The pending messages are a heap on their publication time: a /clock resolves the k messages published before
+    it in O(k log n). (Two list scans per /clock made a recorder that fell behind — its /clock a few thousand
+    messages behind the other streams — slower the further behind it was, and it never caught up.)
+
     Parameters
     ----------
     keep:
@@ -34,7 +40,8 @@ class SimClockStamper:
     def __init__(self, keep: int = 20000) -> None:
         self._src: list[int] = []  # DDS source timestamps [ns, wall] of /clock messages (non-decreasing)
         self._sim: list[int] = []  # their sim times [ns]
-        self._pending: list[tuple[int, object]] = []
+        self._pending: list[tuple[int, int, object]] = []  # heap of (source ns, arrival number, item)
+        self._n = itertools.count()
         self._keep = keep
         self._pruned = False
         self.first_clock: tuple[int, int] | None = None  # (source ns, sim ns) of the first /clock
@@ -65,19 +72,22 @@ class SimClockStamper:
         if len(self._src) > 2 * self._keep:
             del self._src[:self._keep], self._sim[:self._keep]
             self._pruned = True
-        if not self._pending:
-            return []
-        ready = [p for p in self._pending if p[0] < src_ns]
-        if not ready:
-            return []
-        self._pending = [p for p in self._pending if p[0] >= src_ns]
-        return [(self._lookup(s), item) for s, item in ready]
+        return self._pop_before(src_ns)
+
+    def _pop_before(self, src_ns: int | None) -> list[tuple[int | None, object]]:
+        """The pending messages published before ``src_ns`` (None: all), in publication order, resolved."""
+        heap, out = self._pending, []
+        known = bool(self._src)
+        while heap and (src_ns is None or heap[0][0] < src_ns):
+            s, _, item = heapq.heappop(heap)
+            out.append((self._lookup(s) if known else None, item))
+        return out
 
     def stamp(self, src_ns: int, item: object) -> list[tuple[int | None, object]]:
         """A message published at ``src_ns``: resolved now if a later /clock is known, else pending."""
         if self._src and src_ns < self._src[-1]:
             return [(self._lookup(src_ns), item)]
-        self._pending.append((src_ns, item))
+        heapq.heappush(self._pending, (src_ns, next(self._n), item))
         return []
 
     def flush(self, before_src_ns: int | None = None) -> list[tuple[int | None, object]]:
@@ -89,9 +99,4 @@ class SimClockStamper:
         """
         if not self._src and before_src_ns is not None:
             return []
-        if before_src_ns is None:
-            ready, self._pending = self._pending, []
-        else:
-            ready = [p for p in self._pending if p[0] < before_src_ns]
-            self._pending = [p for p in self._pending if p[0] >= before_src_ns]
-        return [(self._lookup(s) if self._src else None, item) for s, item in ready]
+        return self._pop_before(before_src_ns)

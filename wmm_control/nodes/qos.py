@@ -1,14 +1,15 @@
 """The QoS profiles of the stack (the ROS interface contract), chosen on purpose:
 
-- state (/joint_states, /odom), commands and internals: RELIABLE, KEEP_LAST 1000, VOLATILE. Lockstep has
+- state (/joint_states, /odom), commands and internals: RELIABLE, KEEP_LAST 10,000, VOLATILE. Lockstep has
   one state and one command in flight at a time for the controller; the depth is for the recorder, which
   the loop does not wait for: a reliable writer keeps only ``depth`` unacknowledged samples, so with 10 a
   recorder stalled for ~30 ms on a busy machine lost messages for good (measured: a 0.5 s stall lost ~160
-  per topic at depth 10, none at 1000). In real time a late sample is still superseded by the next one
+  per topic at depth 10, none at 1000; a 5 s stop at 1 kHz lost ~3,600 per topic at 1,000, none at 10,000:
+  a starved recorder's DDS threads do not run either, so only the writer holds what it has not taken). In real time a late sample is still superseded by the next one
   (each callback only keeps the newest).
 - /reference: RELIABLE, KEEP_LAST 1, TRANSIENT_LOCAL: a controller that starts (or restarts) late still
   gets the current preview window at once.
-- /clock: RELIABLE, KEEP_LAST 1000, TRANSIENT_LOCAL (as the state, for the recorder; rclpy's own /clock
+- /clock: RELIABLE, KEEP_LAST 10,000, TRANSIENT_LOCAL (as the state, for the recorder; rclpy's own /clock
   subscription is BEST_EFFORT VOLATILE depth 1 and matches). Transient local so that a node started while
   lockstep sim time stands still (a restarted reference node) learns the current time at once:
   ``CLOCK_READER_QOS`` (depth 100, transient local) is how the polling nodes read it.

@@ -40,7 +40,7 @@ from wmm_control.config_loader import preflight
 from wmm_control.errors import WmmError
 from wmm_control.nodes import exits, rclpy_compat
 
-__all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "SubscriptionWait", "drain", "hot_loop_enabled", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
+__all__ = ["make_executor", "HotCallbackGroup", "HotLoop", "SubscriptionWait", "drain", "hot_loop_enabled", "own_process", "run_main", "set_realtime_priority", "SPIN_SLICE_S", "HOT_SLICE_S"]
 
 SPIN_SLICE_S = 0.1  # [s] spin in slices, checking for shutdown and stop requests (SIGINT, SIGTERM) in between
 HOT_SLICE_S = 0.02  # [s, wall] hot loop: the executor serves the node's other entities at least this often
@@ -122,16 +122,19 @@ class HotLoop:
     """Spin ``executor`` (holding the node) with ``subscriptions`` served from a wait set of their own.
 
     Messages of one hot subscription are delivered in arrival order; when several are pending, the
-    subscriptions are drained in the order given, one message each per round.
+    subscriptions are drained in the order given, up to ``batch`` messages each per round (1: the control loop's
+    strict interleaving; the recorder takes 64: every take on an empty subscription costs ~10 µs, which was
+    most of its time per message when it took one message per subscription per round).
     """
 
     def __init__(self, executor: SingleThreadedExecutor, subscriptions: Sequence[Subscription], *,
-                 slice_s: float = HOT_SLICE_S) -> None:
+                 slice_s: float = HOT_SLICE_S, batch: int = 1) -> None:
         if not subscriptions:
             raise ValueError("HotLoop: no hot subscriptions")
         self.executor = executor
         self.subscriptions = list(subscriptions)
         self.slice_ns = int(slice_s * 1e9)
+        self.batch = max(int(batch), 1)
         self.hot_messages = 0  # delivered by the hot path (not by the executor)
         self.slices = 0
         self.waits = 0
@@ -172,11 +175,14 @@ class HotLoop:
                 raise ExternalShutdownException() from None
             waiter = SubscriptionWait(subs, ctx)
             next_slice = clock()
+            batch = self.batch
             while not future.done():
                 took = False
                 for take, msg_type, raw, deliver in takes:
-                    taken = take(msg_type, raw)
-                    if taken is not None:
+                    for _ in range(batch):
+                        taken = take(msg_type, raw)
+                        if taken is None:
+                            break
                         took = True
                         self.hot_messages += 1
                         deliver(taken)
@@ -227,6 +233,11 @@ def set_realtime_priority(priority: int, logger=None, *, all_threads: bool = Fal
             logger.info(f"realtime thread priority not available ({err}): normal scheduling")
         return False
     return True
+
+
+def own_process() -> None:
+    """The caller's node owns its process (a node executable's main): :func:`set_realtime_priority` may act."""
+    _NODE_PROCESS["own"] = True
 
 
 def hot_loop_enabled() -> bool:

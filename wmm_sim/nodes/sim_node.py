@@ -302,8 +302,11 @@ class SimNode(Node):
         head = [("mode", self.mode), ("plant", self.plant.name), values[0], values[1],
                 ("realtime_factor", f"{rtf:.3f}")]
         self.out.status(self.stepper.k * self.dt_ns, level, message, head + values[2:])
-        if message.startswith("realtime not held"):
-            (self.get_logger().error if level == 2 else self.get_logger().warn)(message, throttle_duration_sec=5.0)
+        if message.startswith("realtime not held"):  # (rclpy: one severity per call site of a throttled log)
+            if level == 2:
+                self.get_logger().error(message, throttle_duration_sec=5.0)
+            else:
+                self.get_logger().warn(message, throttle_duration_sec=5.0)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -23,7 +23,9 @@ __all__ = ["add_arguments", "main", "KEYS", "run_bench"]
 KEYS = ("controller_step_us", "headless_realtime_factor", "dds_lockstep_steps_per_s", "dds_inprocess_steps_per_s",
         "dds_pingpong_per_s", "dds_ratio", "realtime_1khz_miss_fraction", "realtime_1khz_jitter_p99_us",
         "realtime_floor_1khz_miss_fraction", "realtime_ratio", "realtime_sustainable_rate_hz",
-        "realtime_1khz_loaded_miss_fraction", "realtime_composed_1khz_miss_fraction")
+        "realtime_1khz_loaded_miss_fraction", "realtime_composed_1khz_miss_fraction",
+        "realtime_composed_1khz_loaded_miss_fraction", "recorder_lossless_msgs_per_s",
+        "recorder_lossless_msgs_per_s_beside_stack")
 
 #: (full, --quick) sizes; durations in seconds (realtime runs: the first ``realtime_warmup_s`` left out).
 SIZES = {
@@ -33,6 +35,7 @@ SIZES = {
     "inprocess_s": (5.0, 0.2), "pingpong_rounds": (2, 1),
     "realtime_s": (21.0, 0.6), "floor_s": (11.0, 0.6), "loaded_s": (11.0, 0.6), "sustainable_s": (11.0, 0.6),
     "realtime_warmup_s": (1.0, 0.2),
+    "recorder_s": (4.0, 0.5), "recorder_bisections": (2, 0), "recorder_max_steps": (8000.0, 1000.0),
 }
 DOMAIN_PROBE_S = 0.5  # [s] discovery time given to see whether a candidate domain has other nodes on it
 DOMAIN_TRIES = 5
@@ -109,6 +112,8 @@ def _realtime_parts(config: str, size: dict, rates_hz: tuple, part, plant: str) 
         config, duration_s=size["loaded_s"], plant=plant, busy_neighbour=True, warmup_s=warm))
     composed = part("realtime 1 kHz, composed (one process)", lambda: dds.realtime_composed_1khz(
         config, duration_s=size["realtime_s"], plant=plant, warmup_s=warm))
+    composed_loaded = part("realtime 1 kHz, composed, one busy-looping neighbour", lambda: dds.realtime_composed_1khz(
+        config, duration_s=size["loaded_s"], plant=plant, busy_neighbour=True, warmup_s=warm))
     # one miss = the resolution of a floor recording: a floor run without misses gives a lower bound of the ratio
     floor_for_ratio = max(fl_hot["missed"], 1) / fl_hot["periods"]
     keys = {"realtime_1khz_miss_fraction": rt["miss_fraction"], "realtime_1khz_jitter_p99_us": rt["jitter_p99_us"],
@@ -116,12 +121,14 @@ def _realtime_parts(config: str, size: dict, rates_hz: tuple, part, plant: str) 
             "realtime_ratio": rt["miss_fraction"] / floor_for_ratio,
             "realtime_sustainable_rate_hz": rate,
             "realtime_1khz_loaded_miss_fraction": loaded["miss_fraction"],
-            "realtime_composed_1khz_miss_fraction": composed["miss_fraction"]}
+            "realtime_composed_1khz_miss_fraction": composed["miss_fraction"],
+            "realtime_composed_1khz_loaded_miss_fraction": composed_loaded["miss_fraction"]}
     details = {"realtime_1khz": rt, "realtime_floor_1khz": {"hotloop": fl_hot, "single": fl_single},
                "realtime_ratio_floor": floor_for_ratio, "realtime_ratio_is_lower_bound": fl_hot["missed"] == 0,
                "realtime_sustainable": [{k: r[k] for k in ("rate_hz", "miss_fraction", "missed", "periods",
                                                            "measured_s")} for r in tried],
-               "realtime_1khz_loaded": loaded, "realtime_composed_1khz": composed}
+               "realtime_1khz_loaded": loaded, "realtime_composed_1khz": composed,
+               "realtime_composed_1khz_loaded": composed_loaded}
     return keys, details
 
 
@@ -185,6 +192,13 @@ def run_bench(config: str, *, quick: bool, headless_plant: str = "mujoco", dds_p
     keys, details = _realtime_parts(config, size, SUSTAINABLE_RATES_HZ[1 if quick else 0], part, dds_plant)
     doc.update(keys)
     det.update(details)
+    from wmm_control.bench.recorder import lossless_rate
+
+    for key, beside in (("recorder_lossless_msgs_per_s", False), ("recorder_lossless_msgs_per_s_beside_stack", True)):
+        r = part(f"recorder, lossless rate{' beside a second realtime stack' if beside else ''}", lambda: lossless_rate(
+            duration_s=size["recorder_s"], beside=beside, bisections=size["recorder_bisections"],
+            max_steps=size["recorder_max_steps"], log=log))
+        doc[key], det[key] = r["recorder_lossless_msgs_per_s"], r
     doc["machine"]["load_average_after"] = machine.load_average()
     det["part_wall_s"] = timing
     doc["bench_wall_s"] = round(time.perf_counter() - wall0, 2)

@@ -752,3 +752,21 @@ def test_warm_up_leaves_the_law_as_fresh(scenario, nominal):
     tau_w, _ = warmed.step(0.0, q, np.zeros(nominal.desc.p), y, yd, ydd)
     tau_f, _ = fresh.step(0.0, q, np.zeros(nominal.desc.p), y, yd, ydd)
     assert np.array_equal(tau_w, tau_f) and log.records == []
+
+
+def test_a_sim_dt_that_is_not_the_control_period_holds_the_loop_until_it_is(rig):
+    """check_period (the sim's dt from its report): 2 ms against rate_hz 1000 is an ERROR in the report and the loop
+    publishes nothing (either mode); the right dt resumes it."""
+    for mode in ("lockstep", "realtime"):
+        r = rig(mode)
+        err = r.loop.check_period(2_000_000)
+        assert "0.002 s is not the control period 1/rate_hz = 0.001 s" in err
+        r.send(0, seq=1)
+        if mode == "realtime":
+            r.loop.on_timer(0)
+        assert r.out.commands == [] and r.loop.report()[:2] == (ERROR, err)
+        assert r.loop.check_period(1_000_000) == ""
+        r.send(MS, seq=2)
+        if mode == "realtime":
+            r.loop.on_timer(MS)
+        assert len(r.out.commands) == 1, mode

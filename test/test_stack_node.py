@@ -42,9 +42,11 @@ def test_composed_realtime_runs_and_records(tmp_path, private_domain):
     assert metrics["state_count"] == 2000
 
 
-def test_stack_node_refuses_mismatched_modes(tmp_path, private_domain):
-    r = subprocess.run([str(BIN / "stack_node"), "--ros-args", "--params-file", str(CONFIG), "-p",
-                        "wmm_sim:mode:=realtime"], capture_output=True, text=True, timeout=120)
+@pytest.mark.parametrize("override,word", [("wmm_sim:mode:=realtime", "mode"), ("wmm_sim:dt:=0.002", "rate_hz")])
+def test_stack_node_refuses_mismatched_modes_and_periods(tmp_path, private_domain, override, word):
+    """The sim and the controller must agree on the mode and on the control period (dt = 1/rate_hz): one line, exit 2."""
+    r = subprocess.run([str(BIN / "stack_node"), "--ros-args", "--params-file", str(CONFIG), "-p", override],
+                       capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
     lines = [line for line in r.stderr.splitlines() if "error" in line]
-    assert len(lines) == 1 and "mode" in lines[0] and "Traceback" not in r.stderr
+    assert len(lines) == 1 and word in lines[0] and "Traceback" not in r.stderr

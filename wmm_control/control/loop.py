@@ -150,6 +150,7 @@ class ControlLoop:
         self.odom_partner = Partner(max_gap=gap, timeout_s=STATE_PARTNER_TIMEOUT_S)
         self.ref_partner = Partner(max_gap=2**62, timeout_s=REFERENCE_PARTNER_TIMEOUT_S)
         self.ended = False  # the run is over (end_run): nothing is published until a new sim pairs
+        self.period_error = ""  # the sim's dt is not 1/rate_hz (check_period): nothing is published meanwhile
         self._ended_pairings = 0
 
     # -- the law tick ---------------------------------------------------------------------------------------
@@ -186,7 +187,7 @@ class ControlLoop:
 
     def _tick(self, t_ns: int, ref) -> None:
         """One control period of the law on the stored state; the command, then the internals."""
-        if self.ended:
+        if self.holding:
             return
         self.stats.start()
         try:
@@ -214,6 +215,23 @@ class ControlLoop:
     def answered_ns(self) -> int | None:
         """The stamp of the state answered last (None before the first answer)."""
         return self._answer_ns
+
+    @property
+    def holding(self) -> bool:
+        """Nothing is published: the run is over, or the sim's period is not the controller's."""
+        return self.ended or bool(self.period_error)
+
+    def check_period(self, sim_dt_ns: int) -> str:
+        """The sim's control period (its dt, from its report) against 1/rate_hz: '' when they agree, else the
+        one-line error, and the loop holds (publishes nothing: the realtime sim's watchdog applies zero effort, the
+        lockstep sim waits) until a sim with the right dt reports."""
+        if int(sim_dt_ns) == self.period_ns:
+            self.period_error = ""
+        else:
+            self.period_error = (f"the sim's dt = {sim_dt_ns * 1e-9:g} s is not the control period 1/rate_hz = "
+                                 f"{self.period_ns * 1e-9:g} s: refusing to run (set the sim's dt and the "
+                                 "controller's rate_hz together, e.g. 0.002 and 500)")
+        return self.period_error
 
     def end_run(self) -> None:
         """The sim announced the end of the run: publish nothing more for it (module docstring)."""
@@ -297,7 +315,7 @@ class ControlLoop:
             self._fresh_odom = odom_ns is not None and (js_ns is None or odom_ns > js_ns)
             return
         self._fresh_js = self._fresh_odom = False
-        if self.ended:
+        if self.holding:
             self.events.add("state_after_end")
             return
         t_ns, ok = dec.js_ns, dec.valid()
@@ -393,7 +411,7 @@ class ControlLoop:
     def on_timer(self, now_ns: int) -> None:
         """Realtime: the law at rate_hz on the newest state, or zero effort (stale / invalid / no window);
         ``now_ns`` is the tick's time (sim time, or the node clock)."""
-        if self.state_ns is None or self.ended:
+        if self.state_ns is None or self.holding:
             return  # nothing received yet (the sim's watchdog holds zero effort), or the run is over
         t_ns = self.state_ns
         self.stale = now_ns - t_ns > self.state_timeout * 1e9
@@ -426,7 +444,7 @@ class ControlLoop:
         """No state for a while on the wall clock (the sim died or stalled; with it sim time and the realtime
         timer stop): True. Realtime, after the first tick, that is zero effort now (``silent_sim``)."""
         silent = self.state_wall is not None and now_s - self.state_wall > max(self.state_timeout, report_period_s)
-        if silent and self.mode == "realtime" and self.ticks and not self.ended:
+        if silent and self.mode == "realtime" and self.ticks and not self.holding:
             self.stale = True
             self.events.add("silent_sim")
             self._answer(self.state_ns, None)
@@ -448,6 +466,8 @@ class ControlLoop:
         level, message = OK, "running"
         if clock_error:
             level, message = ERROR, clock_error
+        elif self.period_error:
+            level, message = ERROR, self.period_error
         elif failures:
             level, message = ERROR, (f"law failures: {failures} ticks with a non-finite τ_cmd since the last report "
                                      f"(zero effort; first non-finite signal {self.law_failure_signal or '?'})")

@@ -62,6 +62,7 @@ DIAGNOSTICS_PERIOD_S = 1.0  # [s, wall]
 CLOCK_POLL_PERIOD_S = 0.01  # [s, wall] lockstep: how often the node clock is set from the state stamps
 REALTIME_PRIORITY = 15  # realtime: SCHED_FIFO priority of the node's thread where permitted (below the sim's 20)
 LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)  # the loop's report levels
+SIM_REPORT = b"wmm_sim: loop"  # the DiagnosticStatus name of the sim's report
 END_ANSWER_WAIT_S = 1.0  # [s, wall] after the sim's end of run, the longest wait for the last state's answer
 END_CHECK_PERIOD_S = 0.05  # [s, wall] how often a pending end of run is looked at
 
@@ -196,18 +197,33 @@ class ControllerNode(Node):
 
     # -- the end of a run -----------------------------------------------------------------------------------------
     def _on_diagnostics(self, raw: bytes) -> None:
-        if END_OF_RUN_STATUS.encode() not in raw:  # (about 1 Hz per node: only the announcement is parsed)
+        """The sim's reports (about 1 Hz, only these are parsed): its dt against rate_hz, its end of run."""
+        if END_OF_RUN_STATUS.encode() not in raw and SIM_REPORT not in raw:
             return
         try:
             msg = deserialize_message(raw, DiagnosticArray)
         except Exception:  # noqa: BLE001 - malformed: not an announcement
             return
         for status in msg.status:
+            if status.name == SIM_REPORT.decode():
+                self._check_period({kv.key: kv.value for kv in status.values}.get("dt"))
             if status.name == END_OF_RUN_STATUS and not self.loop.ended:
                 end = EndOfRun.from_values({kv.key: kv.value for kv in status.values})
                 if end is not None:
                     self.sim_end, self._sim_end_s = end, time.monotonic()
                     self._check_end()
+
+    def _check_period(self, dt: str | None) -> None:
+        try:
+            dt_ns = round(float(dt) * 1e9)
+        except (TypeError, ValueError):
+            return  # (an older sim does not report its dt)
+        before = self.loop.period_error
+        error = self.loop.check_period(dt_ns)
+        if error and error != before:
+            self.get_logger().error(error)
+        elif before and not error:
+            self.get_logger().info("the sim's dt is the control period again: running")
 
     def _check_end(self) -> None:
         """Announce once the last state is answered (or END_ANSWER_WAIT_S passed: it may never come)."""

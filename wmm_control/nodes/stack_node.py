@@ -60,6 +60,12 @@ def build_stack(context=None):
         for node in nodes:
             node.destroy_node()
         raise ConfigError(f"stack_node: wmm_sim mode {sim.mode!r} and wmm_controller mode {controller.mode!r} differ")
+    if sim.dt_ns != controller.loop.period_ns:
+        for node in nodes:
+            node.destroy_node()
+        raise ConfigError(f"stack_node: wmm_sim dt = {sim.dt_ns * 1e-9:g} s is not the control period 1/rate_hz = "
+                          f"{controller.loop.period_ns * 1e-9:g} s of wmm_controller (set both: e.g. dt 0.002 and "
+                          "rate_hz 500)")
     return sim, reference, controller
 
 

@@ -300,7 +300,7 @@ class SimNode(Node):
         self._diag_sim0, self._diag_wall0 = t, now
         level, message, values = self.stepper.report(now, clock_error=self.clock_error)
         head = [("mode", self.mode), ("plant", self.plant.name), values[0], values[1],
-                ("realtime_factor", f"{rtf:.3f}")]
+                ("realtime_factor", f"{rtf:.3f}"), ("dt", f"{self.dt_ns * 1e-9:.9g}")]  # (the controller checks it)
         self.out.status(self.stepper.k * self.dt_ns, level, message, head + values[2:])
         if message.startswith("realtime not held"):  # (rclpy: one severity per call site of a throttled log)
             if level == 2:

@@ -86,3 +86,44 @@ def test_shipped_params_file_applies_under_a_namespace(tmp_path, private_domain)
         proc.send_signal(2)
         proc.communicate(timeout=30)
     assert proc.returncode == 0
+
+
+def test_second_clock_publisher_error_names_the_remap_a_namespaced_stack_needs(context):
+    """A namespaced sim that kept the global /clock (no `-r /clock:=/robot2/clock`) beside a sim in the root
+    namespace: the error every node reports names both and gives the remap for /robot2 (the README's, and `wmm
+    demo --namespace robot2`); two root-namespace sims get no remap advice; a remapped /robot2 sim is no error."""
+    import time
+
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+
+    from wmm_control.nodes.graph import clock_error, clock_publishers
+
+    def node(name, ns, remap=None):
+        args = ["--ros-args", "-r", f"/clock:={remap}"] if remap else None
+        n = rclpy.create_node(name, namespace=ns, context=context, cli_args=args)
+        n.create_publisher(Clock, "/clock", 1)
+        return n
+
+    def error_once(probe, publishers):  # the graph cache follows asynchronously
+        deadline = time.monotonic() + 10.0
+        while clock_publishers(probe) != publishers and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert clock_publishers(probe) == publishers
+        return clock_error(probe)
+
+    probe = rclpy.create_node("wmm_probe", context=context)
+    root = node("wmm_sim", "/")
+    remapped = node("wmm_sim", "/robot3", remap="/robot3/clock")
+    assert error_once(probe, ["/wmm_sim"]) == ""  # /robot3 has a clock of its own
+    stray = node("wmm_sim", "/robot2")
+    err = error_once(probe, ["/robot2/wmm_sim", "/wmm_sim"])
+    assert err.startswith("2 publishers of /clock (/robot2/wmm_sim, /wmm_sim): more than one sim on this domain")
+    assert "`--ros-args -r __ns:=/robot2 -r /clock:=/robot2/clock` on every node of /robot2" in err
+    assert "`wmm demo --namespace robot2`" in err and "/robot3" not in err
+    stray.destroy_node()
+    twin = node("wmm_sim", "/")
+    err = error_once(probe, ["/wmm_sim", "/wmm_sim"])
+    assert err == "2 publishers of /clock (/wmm_sim, /wmm_sim): more than one sim on this domain", err
+    for n in (probe, root, remapped, twin):
+        n.destroy_node()

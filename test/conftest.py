@@ -87,3 +87,17 @@ def _no_process_outlives_its_test(request):
             pass
     if left:
         warnings.warn(f"{request.node.nodeid} left {len(left)} process(es) running: killed")
+
+
+@pytest.fixture(scope="session")
+def realtime_recording(tmp_path_factory):
+    """One short realtime run of the whole stack, recorded once per session (`wmm demo`, 0.5 s of sim time, on
+    this session's domain): the bag the partial bags of test/partial_bags.py are derived from. With
+    ``WMM_RECORDING=BAG`` that bag instead (to replay a failure on the recording it was found on)."""
+    from pathlib import Path
+
+    from partial_bags import read_recording, record_realtime_run
+
+    given = os.environ.get("WMM_RECORDING")
+    bag = Path(given) if given else record_realtime_run(tmp_path_factory.mktemp("recording") / "run", 0.5)
+    return read_recording(bag)

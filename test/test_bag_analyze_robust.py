@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import yaml
 from bag_fake_stack import ACTUATORS, INTERNAL_NAMES, BagScript, internals_positions, values
+from partial_bags import json_values
 
 from wmm_control.bag.alignment import align
 from wmm_control.bag.analysis import load_run
@@ -264,3 +265,60 @@ def test_internals_without_the_contract_signals_is_one_line_exit_2(tmp_path, cap
     out = tmp_path / "an"
     code, _, err = analyze_cli(capsys, tmp_path / "bag", "--out", out)
     assert_one_line_exit_2(code, err, says="missing W_norm", out=out)
+
+
+# Found by the partial-bag fuzz (test_bag_partial_fuzz.py), each fixed at its cause:
+
+
+def test_states_all_older_than_the_first_law_tick_is_one_line_exit_2(tmp_path, capsys):
+    """A realtime bag that kept the states up to t = 0.045 s only and the law ticks from t = 0.1 s on (the later
+    states and the earlier ticks lost): no row of the time series; one line, exit 2 — once an IndexError."""
+    bag = BagScript(tmp_path / "bag", 0.005)
+    for k in range(40):
+        bag.clock(k)
+        if k < 10:
+            bag.state(k, [0.0] * 4)
+        if k >= 20:
+            bag.command(k, values(k, 0.005)["tau"])
+            bag.internals(k)
+    bag.close(params(REALTIME))
+    out = tmp_path / "an"
+    code, _, err = analyze_cli(capsys, tmp_path / "bag", "--out", out)
+    assert_one_line_exit_2(code, err, says="no /joint_states message at or after the first law tick (t = 0.100 s; "
+                                           "the last state: t = 0.045 s; the sim reached 0.200 s of 0.2 s)", out=out)
+
+
+def test_a_bag_without_its_wall_time_has_no_realtime_factor(tmp_path, capsys):
+    """A bag whose custom_data lacks wmm.wall_s (a recorder killed before it set it, then `wmm bag repair`): wall_s
+    and realtime_factor are null in metrics.json, which is strict JSON (it was 0 and Infinity); the summary says
+    the wall time is not recorded."""
+    write_realtime_bag(tmp_path / "bag")  # (BagScript sets no wmm.wall_s)
+    out = tmp_path / "an"
+    code, stdout, err = analyze_cli(capsys, tmp_path / "bag", "--out", out, "--no-figures")
+    assert code == 0, err
+    text = (out / "metrics.json").read_text()
+    m = json.loads(text, parse_constant=lambda c: pytest.fail(f"metrics.json holds {c}: not JSON"))
+    assert m["wall_s"] is None and m["realtime_factor"] is None
+    assert "real-time factor – (the wall time is not recorded)" in stdout
+
+
+def test_metrics_are_json_native_at_the_source():
+    """json_native (where metrics are assembled): numpy scalars and arrays become Python's, nested too; what json
+    cannot write is a TypeError there. compute_metrics returns only Python values, also for numpy extras (a
+    plant's slip metrics, a numpy.bool like the one that once made json refuse metrics.json)."""
+    from wmm_control.metrics import compute_metrics, json_native
+
+    got = json_native({"a": np.bool_(False), "b": np.int64(3), "c": [np.float32(0.5), (np.int8(1),)],
+                       "d": np.arange(2.0), "e": {"f": None, "g": np.str_("x")}})
+    assert got == {"a": False, "b": 3, "c": [0.5, [1]], "d": [0.0, 1.0], "e": {"f": None, "g": "x"}}
+    assert [type(x) for x in (got["a"], got["b"], got["c"][0], got["c"][1][0], got["d"][0], got["e"]["g"])] == \
+        [bool, int, float, int, float, str]
+    for bad in ({"a": {1, 2}}, {"a": Path("x")}, {1: 2.0}):
+        with pytest.raises(TypeError):
+            json_native(bad)
+    n = 8
+    ts = {"t": np.arange(n) * 0.001, "e": np.full((n, 1), 0.1), "mu": np.ones((n, 1)), "tau": np.zeros((n, 1))}
+    m = compute_metrics(ts, a=[1.0], b=[1.0], tau_max=1.0, scenario="s", controller="c", plant="p", outputs=["y"],
+                        actuators=["u"], wall_s=None, extra={"slip": np.float64(0.25), "flag": np.bool_(True)})
+    assert {type(x) for _, x in json_values(m)} <= {str, int, float, bool, type(None)}
+    assert (m["slip"], m["flag"], m["wall_s"], m["realtime_factor"]) == (0.25, True, None, None)

@@ -14,6 +14,9 @@
   of the steps; ``diverged_reason`` (one line) says which, when diverged.
 
 A statistic over an empty selection (a run shorter than four steps has no steady part) is NaN, never an error.
+``wall_s`` and ``realtime_factor`` are null when the wall time is not known (a bag that does not record it: one
+repaired after its recorder was killed), never 0 and Infinity. Every value is a Python str, int, float, bool,
+None, list or dict (:func:`json_native`): json writes the dict as it is.
 The keys a bag adds (what the loop did: ``law_ticks``, ``zero_effort_ticks``, …) are
 :mod:`wmm_control.bag.reader`'s.
 """
@@ -22,11 +25,37 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["compute_metrics", "TRANSIENT_S", "DIVERGED_WIDTHS", "DIVERGED_LAW_FAILURES"]
+__all__ = ["compute_metrics", "json_native", "TRANSIENT_S", "DIVERGED_WIDTHS", "DIVERGED_LAW_FAILURES"]
 
 TRANSIENT_S = 10.0
 DIVERGED_WIDTHS = 10.0  # diverged: some |e_j| beyond this many envelope widths (a_j + b_j) μ_j
 DIVERGED_LAW_FAILURES = 0.01  # diverged: law failures in more than this fraction of the steps
+
+
+def json_native(x):
+    """``x`` as the Python values json writes: numpy scalars and arrays as bool, int, float and lists, tuples as
+    lists. Where a metrics dict is assembled (a numpy.bool once made json refuse metrics.json); anything json
+    cannot write is a TypeError here, at the source, not a value hidden by a json ``default=`` hook."""
+    if isinstance(x, dict):
+        bad = [k for k in x if not isinstance(k, str)]
+        if bad:
+            raise TypeError(f"metrics key {bad[0]!r} ({type(bad[0]).__name__}): not a string")
+        return {str(k): json_native(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_native(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_native(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x)
+    if x is None:
+        return None
+    if isinstance(x, str):
+        return str(x)
+    raise TypeError(f"{type(x).__module__}.{type(x).__name__} in metrics: not a JSON value")
 
 
 def _rms(x: np.ndarray) -> list[float]:
@@ -38,14 +67,14 @@ def _max_abs(x: np.ndarray) -> list[float]:
 
 
 def compute_metrics(ts: dict, *, a, b, tau_max: float, scenario: str, controller: str, plant: str,
-                    outputs: list[str], actuators: list[str], wall_s: float, extra: dict | None = None,
+                    outputs: list[str], actuators: list[str], wall_s: float | None, extra: dict | None = None,
                     dt: float | None = None, duration: float | None = None, law_failure_signal: str = "") -> dict:
     """The metrics dict for time series ``ts`` (keys t, e, mu, tau, tau_cmd; ``finite`` covers all of them).
 
     ``dt`` (the row period [s]) and ``duration`` (the span the rows cover [s]) default to t[1] − t[0] and
     steps × dt (rows one control step apart, as `wmm run` writes them); a bag gives its own (states at the
     sim's publishing rate, some of them missing). ``law_failure_signal``: the first non-finite signal of the
-    law at the first law failure, when the caller knows it.
+    law at the first law failure, when the caller knows it. ``wall_s``: None (or ≤ 0) when not known.
     """
     t, e, mu, tau = ts["t"], ts["e"], ts["mu"], ts["tau"]
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -64,6 +93,7 @@ def compute_metrics(ts: dict, *, a, b, tau_max: float, scenario: str, controller
     law_failures = int(np.sum(failed))
     first = {"t_s": float(t[np.argmax(failed)]), "signal": law_failure_signal} if law_failures else None
     reasons = _divergence(ts, a, b, outputs, law_failures, first)
+    timed = wall_s is not None and wall_s > 0
     m = {
         "scenario": scenario,
         "controller": controller,
@@ -84,8 +114,8 @@ def compute_metrics(ts: dict, *, a, b, tau_max: float, scenario: str, controller
         "finite": finite,
         "law_failures": law_failures,
         "diverged": bool(reasons),
-        "wall_s": float(wall_s),
-        "realtime_factor": float(duration / wall_s) if wall_s > 0 else float("inf"),
+        "wall_s": float(wall_s) if timed else None,  # (a bag that does not record it: unknown, not 0 s)
+        "realtime_factor": float(duration / wall_s) if timed else None,
     }
     if first:
         m["first_law_failure"] = first
@@ -93,7 +123,7 @@ def compute_metrics(ts: dict, *, a, b, tau_max: float, scenario: str, controller
         m["diverged_reason"] = "; ".join(reasons)
     if extra:
         m.update(extra)
-    return m
+    return json_native(m)
 
 
 def _divergence(ts: dict, a: np.ndarray, b: np.ndarray, outputs: list[str], law_failures: int,

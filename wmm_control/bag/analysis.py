@@ -23,7 +23,7 @@ from wmm_control.bag.figures import comparison_figure, make_figures
 from wmm_control.bag.reader import read_bag
 from wmm_control.bag.summary import compare_ratios
 from wmm_control.errors import WmmError
-from wmm_control.metrics import compute_metrics
+from wmm_control.metrics import compute_metrics, json_native
 from wmm_control.runner import TIMESERIES_KEYS
 from wmm_control.scenario import Scenario, load_scenario, resolve_config
 
@@ -68,10 +68,10 @@ def bag_metrics(run, scn: Scenario) -> dict:
     ctl, sim = scn.controller, scn.sim
     m = compute_metrics(run.ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=tau_limit(scn, run.robot), scenario=run.name,
                         controller=ctl["controller"], plant=sim["plant"], outputs=run.outputs,
-                        actuators=run.actuators, wall_s=run.wall_s or 0.0, extra=run.extra_metrics or None,
+                        actuators=run.actuators, wall_s=run.wall_s, extra=run.extra_metrics or None,
                         dt=run.dt_s, duration=run.duration_s)
     m.update(run.loop)
-    return m
+    return json_native(m)
 
 
 def _scenario(config: str | None, name: str | None, overrides: list[str]) -> Scenario:
@@ -125,8 +125,7 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
         notes = list(br.notes)
         rec = recording_report(br.custom)  # the recorder's accounting and the rate held: the same numbers as its log
         problems = [p for p in (None if br.complete else _incomplete(br), rec.problem) if p]
-        metrics = bag_metrics(br, scn)
-        metrics.update(rec.metrics)
+        metrics = json_native({**bag_metrics(br, scn), **rec.metrics})
         return Run(path, "bag", br.name, scn, br.ts, br.outputs, br.actuators, metrics, notes,
                    br.counts, "; ".join(problems) or None, robot=br.robot)
     if _holds_bag_files(path):
@@ -155,7 +154,7 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
         ctl = scn.controller
         metrics = compute_metrics(ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=tau_limit(scn, robot), scenario=scn.name,
                                   controller=ctl["controller"], plant=scn.sim["plant"], outputs=outputs,
-                                  actuators=actuators, wall_s=0.0)
+                                  actuators=actuators, wall_s=None)
     return Run(npz.parent, "timeseries", metrics.get("scenario", scn.name), scn, ts, outputs, actuators, metrics,
                robot=robot)
 

@@ -39,9 +39,11 @@ def summary_table(m: dict) -> str:
     lines += ["", f"{'actuator':<18}{'max |τ| [N m]':>14}"]
     for j, name in enumerate(m["actuators"]):
         lines.append(f"{name:<18}{m['max_abs_torque'][j]:>14.3f}")
-    rtf = m.get("realtime_factor", float("nan"))
+    rtf, wall = m.get("realtime_factor"), m.get("wall_s")
+    timing = f"real-time factor {rtf:.2f} (wall {wall:.1f} s)" if rtf is not None and wall is not None else \
+        "real-time factor – (the wall time is not recorded)"  # null in metrics.json: a bag without wmm.wall_s
     lines += ["", f"saturated steps: {100 * m['saturation_fraction']:.1f} % · finite: {'yes' if m['finite'] else 'NO'}"
-                  f" · real-time factor {rtf:.2f} (wall {m.get('wall_s', float('nan')):.1f} s)"]
+                  f" · {timing}"]
     if "state_count" in m:  # a bag: what the loop did
         lines.append(f"loop: {m['state_count']} states, {m['law_ticks']} law ticks, {m['command_count']} commands; "
                      f"{m['zero_effort_ticks']} states at zero effort, {100 * m['late_command_fraction']:.1f} % "

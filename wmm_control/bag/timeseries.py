@@ -86,6 +86,11 @@ def build_timeseries(run, st: Streams) -> None:
     if not len(tick_ns):
         raise BagError(f"{run.path}: no law tick ({INTERNALS_ABS} is empty; {where}): nothing to analyse (was the "
                        "controller running, or the run locked out at its start?)")
+    if state_ns[-1] < tick_ns[0]:  # no row: every state older than the first tick (a partial bag that lost the
+        # later states, or the earlier ticks); an IndexError at row_ns[-1] once, nothing to analyse as above
+        raise BagError(f"{run.path}: no {JOINT_STATES_ABS} message at or after the first law tick (t = "
+                       f"{tick_ns[0] / NS:.3f} s; the last state: t = {state_ns[-1] / NS:.3f} s; {where}): nothing to "
+                       "analyse")
     names = st.tick_names
     outputs, actuators = suffixes(names, "y/"), suffixes(names, "tau/")
     col = _columns(names, outputs, actuators)

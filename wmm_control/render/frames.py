@@ -66,7 +66,7 @@ def ppf_margin(run: Run, rows: slice | np.ndarray) -> float:
     ts = {k: run.ts[k][rows] for k in _MARGIN_KEYS if k in run.ts}
     m = compute_metrics(ts, a=ctl["ppf.a"], b=ctl["ppf.b"], tau_max=math.inf, scenario=run.name,
                         controller=str(ctl["controller"]), plant="", outputs=list(run.outputs),
-                        actuators=list(run.actuators), wall_s=0.0)
+                        actuators=list(run.actuators), wall_s=None)
     return float(m["ppf_min_margin"])
 
 

@@ -38,7 +38,7 @@ from wmm_control.bag import analysis
 from wmm_control.cli import main as wmm
 
 EXAMPLES = int(os.environ.get("WMM_FUZZ_EXAMPLES", "30"))  # (a deeper search by hand: WMM_FUZZ_EXAMPLES=500)
-pytestmark = pytest.mark.timeout(180 + 3 * EXAMPLES)
+pytestmark = pytest.mark.timeout(600 + 10 * EXAMPLES)  # (a hang, not a loaded machine: 20× slower seen)
 NATIVE = (str, int, float, bool, type(None))
 EMPTY_SELECTION_NAN = ("rms_error_steady", "max_abs_error_steady")  # metrics.py: NaN over an empty steady part
 SEEN: dict[str, list[str]] = {}  # answer → the damages that gave it (printed by the tally)

@@ -130,7 +130,8 @@ def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headles
         assert r.ts[key].shape == ts[key].shape, key
         assert np.allclose(r.ts[key], ts[key], rtol=1e-12, atol=1e-12), key
     assert np.array_equal(r.ts["t"], ts["t"])  # t_k = k dt, exactly as the runner computes it
-    assert set(r.metrics) == set(metrics) | set(LOOP_KEYS)
+    assert set(r.metrics) == set(metrics) | set(LOOP_KEYS) | {"recording_lost", "recording_complete"}
+    assert (r.metrics["recording_lost"], r.metrics["recording_complete"]) == (0, True)  # (lockstep: no rate held)
     n = metrics["steps"]
     assert {k: r.metrics[k] for k in LOOP_KEYS} == {
         "state_count": n, "command_count": n, "law_ticks": n, "zero_effort_ticks": 0, "late_command_fraction": 0.0,

@@ -159,6 +159,7 @@ def lossless_rate(*, duration_s: float = 4.0, beside: bool = False, start_steps:
                   max_steps: float = 8000.0, bisections: int = 3, log=print) -> dict:
     """The highest load rate recorded without loss [msgs/s] (see the module docstring), with every trial."""
     trials = []
+    load_limited = False
     with tempfile.TemporaryDirectory(prefix="wmm_bench_rec_") as tmp, _second_stack(beside, Path(tmp)):
         work = Path(tmp)
         good, bad = 0.0, None
@@ -166,20 +167,26 @@ def lossless_rate(*, duration_s: float = 4.0, beside: bool = False, start_steps:
         while rate <= max_steps:
             t = trial(rate, duration_s, work)
             trials.append(t)
-            log(f"  recorder at {rate:.0f} steps/s ({rate * MSGS_PER_STEP:.0f} msgs/s): "
+            log(f"  recorder at {rate:.0f} steps/s ({t['msgs_per_s_held']} msgs/s held by the load): "
                 f"{'lossless' if t['lossless'] else 'lost ' + json.dumps(t['lost'])}")
             if not t["lossless"]:
                 bad = rate
                 break
-            good, rate = rate, rate * 2
+            good = rate
+            if t["msgs_per_s_held"] < 0.9 * rate * MSGS_PER_STEP:  # the load process cannot go faster
+                load_limited = True
+                break
+            rate *= 2
         for _ in range(bisections if bad is not None else 0):
             rate = (good + bad) / 2
             t = trial(rate, duration_s, work)
             trials.append(t)
             log(f"  recorder at {rate:.0f} steps/s: {'lossless' if t['lossless'] else 'lost'}")
             good, bad = (rate, bad) if t["lossless"] else (good, rate)
-    return {"recorder_lossless_msgs_per_s": good * MSGS_PER_STEP, "beside_second_stack": beside,
-            "duration_s": duration_s, "trials": trials}
+    held = max((t["msgs_per_s_held"] for t in trials if t["lossless"]), default=0)
+    # the rate the load actually held in the fastest lossless trial (a lower bound when the load was the limit)
+    return {"recorder_lossless_msgs_per_s": float(held), "beside_second_stack": beside,
+            "lower_bound": load_limited or bad is None, "duration_s": duration_s, "trials": trials}
 
 
 class _second_stack:

@@ -140,7 +140,8 @@ def trial(steps_per_s: float, duration_s: float, work: Path) -> dict:
     finally:
         stop(rec)
     lines = [ln for ln in load_log.read_text().splitlines() if ln.startswith("{")]
-    ran = json.loads(lines[-1]) if lines else {"published": 0, "steps": 0, "wall_s": float("nan")}
+    ran = json.loads(lines[-1]) if lines else {"published": 0, "steps": 0, "wall_s": None,
+                                               "load_failed": load_log.read_text()[-300:]}
     try:
         custom = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["custom_data"]
         lost = json.loads(custom.get("wmm.lost") or "{}")
@@ -149,10 +150,12 @@ def trial(steps_per_s: float, duration_s: float, work: Path) -> dict:
     except (OSError, KeyError, TypeError, ValueError):
         lost, kept, published = {"bag": "unreadable"}, {}, {}
     lossless = bool(ran["steps"]) and not lost and len(published) == MSGS_PER_STEP and kept == published
-    msgs_per_s = ran["published"] / ran["wall_s"] if ran.get("wall_s") else 0.0
+    wall = ran.get("wall_s")
+    msgs_per_s = ran["published"] / wall if isinstance(wall, float) and wall > 0 else 0.0  # (no line: it failed)
     return {"steps_per_s": steps_per_s, "msgs_per_s_held": round(msgs_per_s), "lossless": lossless,
             "lost": lost, "kept_of_published": [sum(kept.values()), sum(published.values())],
-            "load_behind_max_s": round(ran.get("behind_max_s", float("nan")), 3)}
+            "load_behind_max_s": round(ran.get("behind_max_s", float("nan")), 3),
+            **({"load_failed": ran["load_failed"]} if "load_failed" in ran else {})}
 
 
 def lossless_rate(*, duration_s: float = 4.0, beside: bool = False, start_steps: float = 500.0,

@@ -31,6 +31,7 @@ DIAGNOSTICS = "diagnostics"  # relative too: each stack's own (remap to /diagnos
 APPLIED = "wmm_sim/applied"  # stamped JointState: the effort the sim applied over each step, and its source
 MARKERS = "wmm_sim/markers"  # visualization_msgs/MarkerArray: the robot, its reference path, the end-effector trail
 RECORDED_DEPTH = 10_000  # KEEP_LAST depth of the recorded streams' writers: 10 s at 1 kHz a recorder may fall behind
+COMMAND_DEPTH = 1000  # ... of the command writers (nodes/qos.py says why)
 
 #: The streams the sim publishes, and every stream of the closed loop (what a recorder must see): node names.
 #: (wmm_sim/applied is the sim's record, not a stream of the loop: a node named in the sim's wait_for_subscribers

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS,
+from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMAND_DEPTH, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS,
                                 JOINT_COMMANDS_ABS, JOINT_STATES_ABS, MARKERS_ABS, ODOM_ABS, RECORDED_DEPTH,
                                 REFERENCE_ABS)
 
@@ -52,8 +52,8 @@ STACK_TOPICS: dict[str, TopicSpec] = {s.name: s for s in (
     TopicSpec(ODOM_ABS, "nav_msgs/msg/Odometry", depth=RECORDED_DEPTH),
     TopicSpec(APPLIED_ABS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
     TopicSpec(REFERENCE_ABS, "trajectory_msgs/msg/JointTrajectory", depth=1, transient_local=True),
-    TopicSpec(JOINT_COMMANDS_ABS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
-    TopicSpec(COMMANDS_ABS, "std_msgs/msg/Float64MultiArray", depth=RECORDED_DEPTH),
+    TopicSpec(JOINT_COMMANDS_ABS, "sensor_msgs/msg/JointState", depth=COMMAND_DEPTH),
+    TopicSpec(COMMANDS_ABS, "std_msgs/msg/Float64MultiArray", depth=COMMAND_DEPTH),
     TopicSpec(INTERNALS_ABS, "sensor_msgs/msg/JointState", depth=RECORDED_DEPTH),
     TopicSpec(DIAGNOSTICS_ABS, "diagnostic_msgs/msg/DiagnosticArray"),
 )}

@@ -1,6 +1,6 @@
 """The QoS profiles of the stack (the ROS interface contract), chosen on purpose:
 
-- state (/joint_states, /odom), commands and internals: RELIABLE, KEEP_LAST 10,000, VOLATILE. Lockstep has
+- state (/joint_states, /odom) and internals: RELIABLE, KEEP_LAST 10,000, VOLATILE (commands: 1,000, below). Lockstep has
   one state and one command in flight at a time for the controller; the depth is for the recorder, which
   the loop does not wait for: a reliable writer keeps only ``depth`` unacknowledged samples, so with 10 a
   recorder stalled for ~30 ms on a busy machine lost messages for good (measured: a 0.5 s stall lost ~160
@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from wmm_control.topics import RECORDED_DEPTH  # (the topic names are wmm_control.topics')
+from wmm_control.topics import COMMAND_DEPTH, RECORDED_DEPTH  # (the topic names are wmm_control.topics')
 
 __all__ = ["STATE_QOS", "STATE_READER_REALTIME_QOS", "COMMAND_QOS", "COMMAND_READER_QOS", "INTERNALS_QOS",
            "REFERENCE_QOS", "CLOCK_QOS", "CLOCK_READER_QOS", "DIAGNOSTICS_QOS"]
@@ -41,7 +41,11 @@ def _reliable(depth: int, transient_local: bool = False) -> QoSProfile:
 
 STATE_QOS = _reliable(RECORDED_DEPTH)
 STATE_READER_REALTIME_QOS = _reliable(1)
-COMMAND_QOS = _reliable(RECORDED_DEPTH)
+# The command writers stay at 1,000: at 10,000 a rogue's KEEP_ALL burst on joint_commands (test_rogue) was taken
+# ~4× slower by the recorder (2,048 of 10,000 in 4 s, against 8,192 by the sim), which held the burst back past the
+# test's 1 s; the cause inside Fast DDS was not found. The controller outlives the run, so a recorder behind loses
+# its commands only when it falls 1,000 behind during the run (not seen in the two-stack runs of performance.md).
+COMMAND_QOS = _reliable(COMMAND_DEPTH)
 COMMAND_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.VOLATILE)
 INTERNALS_QOS = _reliable(RECORDED_DEPTH)

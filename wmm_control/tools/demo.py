@@ -22,6 +22,7 @@ from pathlib import Path
 import yaml
 
 from wmm_control.errors import ConfigError
+from wmm_control.protocol import END_ACK_TIMEOUT_S
 from wmm_control.outputs import check_out_dir, make_dir, staged, write_file
 from wmm_control.scenario import nest
 from wmm_control.tools import scenario_overrides
@@ -166,7 +167,10 @@ def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None,
             rclpy.spin_once(node, timeout_sec=0.2)
             dead = [n for n in ("recorder_node", "controller_node", "reference_node")
                     if n in nodes and not nodes[n].alive()]
-            if dead and not nodes["sim_node"].wait(5.0):  # (the recorder ends as soon as the sim's
+            # (the recorder ends once it holds the announced run, possibly while the sim still waits for the
+            # other readers' acknowledgements: END_ACK_TIMEOUT_S)
+            grace = END_ACK_TIMEOUT_S + 5.0 if dead == ["recorder_node"] and nodes[dead[0]].returncode == 0 else 5.0
+            if dead and not nodes["sim_node"].wait(grace):
                 problem = f"{dead[0]} exited early (code {nodes[dead[0]].returncode})"  # node is gone)
                 break
             if time.monotonic() > t_end:

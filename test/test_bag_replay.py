@@ -95,9 +95,22 @@ def test_replay_publishers_keep_a_whole_pass(context):
     assert set(reliable.values()) == {ReliabilityPolicy.RELIABLE}
 
 
-def test_default_wait_delivers_every_message_of_every_topic(private_domain):
+@pytest.fixture
+def cpu_hogs(request):
+    """``request.param`` busy processes (two: both cores of this machine loaded), killed after the test."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(request.param)]
+    yield hogs
+    for hog in hogs:
+        hog.kill()
+        hog.wait()
+
+
+@pytest.mark.parametrize("cpu_hogs", [0, 2], indirect=True, ids=["idle", "two_cpu_hogs"])
+def test_default_wait_delivers_every_message_of_every_topic(private_domain, cpu_hogs):
     """A subscriber started before `wmm replay` (no --delay, no option: the default wait) receives every
-    message of all nine topics of the sample bag — exactly the bag's counts — and /joint_states in order."""
+    message of all nine topics of the sample bag — exactly the bag's counts — and /joint_states in order; also
+    with two busy processes beside it (on a loaded machine /clock got 1,547 of 2,000 when the end waited 5 s at
+    most for the acknowledgements). The replay says every message was acknowledged."""
     want = _bag_counts()
     with _subscriber(sorted(want)) as got:
         out = subprocess.run([WMM, "replay", str(SAMPLE), "--rate", "4"], capture_output=True, text=True,
@@ -110,6 +123,8 @@ def test_default_wait_delivers_every_message_of_every_topic(private_domain):
     assert counts == want, out.stderr
     assert stamps == [k * 1_000_000 for k in range(2000)]
     assert "Traceback" not in out.stderr
+    assert out.stdout.rstrip().endswith("every message acknowledged"), out.stdout
+    assert all(hog.poll() is None for hog in cpu_hogs)  # they were busy the whole time
 
 
 def test_replay_at_rate_2_delivers_every_joint_state_with_clock(private_domain):

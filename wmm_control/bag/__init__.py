@@ -3,7 +3,8 @@
 
 ROS-free modules (importable without rclpy): topics, writer, cdr, reader (with alignment and timeseries),
 analysis, figures, summary.
-The recorder node (wmm_control.bag.recorder_node) and :mod:`wmm_control.bag.player` use rclpy.
+The recorder node (wmm_control.bag.recorder_node) and :mod:`wmm_control.bag.player` use rclpy (and
+:mod:`wmm_control.bag.flow`, the replay's flow control, once it makes a gate).
 """
 
 from wmm_control.bag.errors import BagError

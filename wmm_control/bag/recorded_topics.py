@@ -17,7 +17,8 @@ from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMAND_DEPTH, COMMANDS_
                                 JOINT_COMMANDS_ABS, JOINT_STATES_ABS, MARKERS_ABS, ODOM_ABS, RECORDED_DEPTH,
                                 REFERENCE_ABS)
 
-__all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "contract_qos", "OWNED", "node_topic"]
+__all__ = ["TopicSpec", "STACK_TOPICS", "DEFAULT_TOPICS", "READY_TOPICS", "REPLAY_NODE", "contract_qos", "OWNED",
+           "node_topic"]
 
 
 
@@ -79,3 +80,6 @@ def node_topic(name: str) -> str:
 
 # The streams of the closed loop: the recorder is "ready" when it is matched to a publisher on each.
 READY_TOPICS = (JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS, JOINT_COMMANDS_ABS, INTERNALS_ABS)
+
+# The node of `wmm replay`: the recorder tells a replay by it (it plays only the streams its bag holds).
+REPLAY_NODE = "wmm_replay"

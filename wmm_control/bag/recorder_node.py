@@ -56,7 +56,7 @@ from rclpy.task import Future
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.ros import message_class, qos_from_rclpy, subscription_qos
-from wmm_control.bag.recorded_topics import DEFAULT_TOPICS, READY_TOPICS, STACK_TOPICS, node_topic
+from wmm_control.bag.recorded_topics import DEFAULT_TOPICS, READY_TOPICS, REPLAY_NODE, STACK_TOPICS, node_topic
 from wmm_control.bag.writer import BagWriter, SimClockStamper
 from wmm_control.config_loader import preflight, read_text
 from wmm_control.errors import ConfigError
@@ -227,6 +227,18 @@ class RecorderNode(Node):
                                f"matched on {', '.join(self._ready_topics) or 'nothing'})")
 
     # -- set-up ---------------------------------------------------------------------------------------
+    def _streams_matched(self) -> bool:
+        """Matched to a publisher on each ready stream; when a replay is on the graph (a publisher of node
+        REPLAY_NODE on /clock or a ready stream), to every publisher the graph shows of each: a replay creates all
+        its publishers at once and plays its bag's topics only (a bag without joint_commands has none), and it
+        waits for this recorder's subscriptions, /clock's too, before its first message (docs/ros_interface.md)."""
+        subs = [self._subs[t] for t in self._ready_topics]
+        names = [self.resolve_topic_name(CLOCK_ABS)] + [self._fqn[t] for t in self._ready_topics]
+        graph = {name: self.get_publishers_info_by_topic(name) for name in names}
+        if not any(i.node_name == REPLAY_NODE for infos in graph.values() for i in infos):
+            return all(sub.get_publisher_count() > 0 for sub in subs)
+        return all(sub.get_publisher_count() >= len(graph[sub.topic_name]) for sub in subs)
+
     def _record_matched(self) -> bool:
         """wmm_sim/applied, the sim's record of its steps, is matched to every publisher the graph shows of it (none:
         an older sim, a replay of an older bag: nothing to wait for)."""
@@ -444,7 +456,7 @@ class RecorderNode(Node):
     def _tick(self) -> None:
         now = time.monotonic()
         if CLOCK_ABS not in self._subs:
-            matched = all(self._subs[t].get_publisher_count() > 0 for t in self._ready_topics) and self._record_matched()
+            matched = self._streams_matched() and self._record_matched()
             timeout = self.p["ready_timeout"] > 0 and now - self._t_start > self.p["ready_timeout"]
             if matched or timeout:
                 if not matched:

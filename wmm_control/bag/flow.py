@@ -27,6 +27,7 @@ __all__ = ["AckGate", "ACK_TIMEOUT_S", "WAIT_SLICE_S"]
 
 ACK_TIMEOUT_S = 60.0  # [s, wall] longest wait for one publisher's acknowledgements (3 × Fast DDS's 20 s lease)
 WAIT_SLICE_S = 0.1  # [s, wall] an acknowledgement wait looks at the stop request this often
+POLLS_PER_WINDOW = 16  # looks at the acknowledgements per window of publications, at most (from its half on)
 
 
 def _never() -> bool:
@@ -45,6 +46,9 @@ class AckGate:
         self._duration, self._now = Duration, Duration(nanoseconds=0)
         self.pub = pub
         self.window = max(1, int(window))
+        # a look at the acknowledgements costs ~3 µs alone but ~100 µs beside a busy reader (measured: 0.53 s of a
+        # 1.6 s replay when done before every publication): only every 1/16 of the window, from its half on
+        self._poll_every = max(1, self.window // POLLS_PER_WINDOW)
         self.since = 0  # samples published since every sample was last seen acknowledged (>= the unacknowledged)
         self.waits = 0  # how often a publication had to wait
         self.stalled = False  # a wait ran out: the gate no longer holds anything back
@@ -56,7 +60,9 @@ class AckGate:
         Returns (whether to publish: False only when ``stop()`` ended the wait, the wall seconds waited)."""
         if self.stalled or self.since < self.window // 2:
             return True, 0.0
-        if self.pub.wait_for_all_acked(self._now):  # ~3 µs: the window is free again whenever it can be
+        if self.since < self.window and self.since % self._poll_every:
+            return True, 0.0
+        if self.pub.wait_for_all_acked(self._now):  # the window is free again
             self.since = 0
             return True, 0.0
         if self.since < self.window:

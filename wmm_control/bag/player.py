@@ -40,7 +40,7 @@ __all__ = ["Player", "ReplayStats", "replay_depth", "REPLAY_MAX_DEPTH", "LATENES
 REPLAY_MAX_DEPTH = 2_500  # KEEP_LAST depth (and flow-control window) of a replay publisher at most: half of what
 # a KEEP_ALL reader holds (Fast DDS: 5,000), so one with a backlog is not sent more than it can keep (docs/ros_interface.md)
 LATENESS_WINDOW = 1_000_000  # lateness samples kept for the summary (the newest: bounded memory with --loop)
-SLOW_FRACTION = 0.95  # the summary names the rate replayed at when below this fraction of the requested one
+SLOW_FRACTION = 0.9  # the summary names the rate replayed at when below this fraction of the requested one
 SLEEP_SLICE_S = 0.1  # [s, wall] longest sleep between two stop checks (a bag may have long gaps)
 WAIT_POLL_S = 0.02  # [s, wall] how often the subscriber wait looks at the matches
 

@@ -37,8 +37,9 @@ from wmm_control.wire.clock import ClockWriter
 
 __all__ = ["Player", "ReplayStats", "replay_depth", "REPLAY_MAX_DEPTH", "LATENESS_WINDOW"]
 
-REPLAY_MAX_DEPTH = 2_500  # KEEP_LAST depth (and flow-control window) of a replay publisher at most: half of what
-# a KEEP_ALL reader holds (Fast DDS: 5,000), so one with a backlog is not sent more than it can keep (docs/ros_interface.md)
+# KEEP_LAST depth (and flow-control window) of a replay publisher at most: half of what a KEEP_ALL reader holds
+# (Fast DDS: 5,000), so one with a backlog is not sent more than it can keep (docs/ros_interface.md, "Replay")
+REPLAY_MAX_DEPTH = 2_500
 LATENESS_WINDOW = 1_000_000  # lateness samples kept for the summary (the newest: bounded memory with --loop)
 SLOW_FRACTION = 0.9  # the summary names the rate replayed at when below this fraction of the requested one
 SLEEP_SLICE_S = 0.1  # [s, wall] longest sleep between two stop checks (a bag may have long gaps)
@@ -84,8 +85,8 @@ class ReplayStats:
             held = (f"; replayed at {self.achieved / self.rate:.2f}× of the requested rate {self.rate:g}: subscribers "
                     f"held it back {self.held_s:.3f} s (flow control)")
         elif self.achieved < SLOW_FRACTION * self.rate:
-            held = (f"; replayed at {self.achieved / self.rate:.2f}× of the requested rate {self.rate:g}: the publishing "
-                    "fell behind (a busy machine)")
+            held = (f"; replayed at {self.achieved / self.rate:.2f}× of the requested rate {self.rate:g}: the "
+                    "publishing fell behind (a busy machine)")
         return (f"published {n} messages on {len(self.published)} topics in {self.wall_s:.3f} s wall{passes} "
                 f"(bag span {self.bag_span_s:.3f} s at rate {self.rate:g} → {expect:.3f} s){held}; "
                 f"lateness vs schedule: median {np.median(lat):.0f} µs, p99 {np.percentile(lat, 99):.0f} µs, "

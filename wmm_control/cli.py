@@ -12,7 +12,7 @@ import importlib
 import os
 import sys
 
-from wmm_control.errors import WmmError, one_line
+from wmm_control.errors import IntegrityError, WmmError, one_line
 
 __all__ = ["main", "SUBCOMMANDS"]
 
@@ -57,6 +57,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(mod.main(args) or 0)
+    except IntegrityError as err:
+        print(f"wmm {args.command}: integrity: {one_line(err)}", file=sys.stderr)  # one line, always
+        return 4  # wmm_control.exits.INTEGRITY (not imported here: `wmm --help` stays light)
     except WmmError as err:
         print(f"wmm {args.command}: error: {one_line(err)}", file=sys.stderr)  # one line, always
         return 2

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 __all__ = ["one_line", "WmmError", "ConfigError", "ModelError", "SingularityError", "PlantError", "ReferenceError_",
-           "RclpyCompatError"]
+           "RclpyCompatError", "IntegrityError"]
 
 
 class WmmError(Exception):
@@ -32,6 +32,11 @@ class ReferenceError_(WmmError, LookupError):
 
 class RclpyCompatError(WmmError, RuntimeError):
     """The installed rclpy lacks a private name :mod:`wmm_control.nodes.rclpy_compat` relies on."""
+
+
+class IntegrityError(WmmError, RuntimeError):
+    """A file or a run cannot be trusted: a failed checksum, a controller takeover (exit code 4,
+    :data:`wmm_control.exits.INTEGRITY`)."""
 
 
 def one_line(err: BaseException) -> str:

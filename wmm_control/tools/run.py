@@ -16,6 +16,7 @@ import argparse
 import json
 import sys
 
+from wmm_control.exits import DIVERGED
 from wmm_control.bag.summary import summary_table
 from wmm_control.outputs import check_out_dir
 from wmm_control.runner import build_experiment, run, save
@@ -24,7 +25,7 @@ from wmm_control.tools import scenario_overrides
 
 __all__ = ["add_arguments", "main", "DIVERGED_EXIT", "JSON_KEYS"]
 
-DIVERGED_EXIT = 3  # the exit code of `wmm run` and `wmm analyze` for a diverged run
+DIVERGED_EXIT = DIVERGED  # the exit code of `wmm run` and `wmm analyze` for a diverged run
 # The metrics.json entries `wmm run --json` prints (one line)
 JSON_KEYS = ("ppf_violations", "ppf_min_margin", "rms_error_steady", "max_abs_error_steady", "max_abs_torque", "finite",
              "law_failures", "diverged", "realtime_factor")

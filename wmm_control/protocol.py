@@ -235,6 +235,7 @@ class EndOfRun:
     published: dict[str, int] = field(default_factory=dict)  # topic -> samples its writer published
     steps_per_s: float | None = None  # realtime: the steps per wall second the run held (the sim's)
     nominal_steps_per_s: float | None = None  # ... and 1/dt
+    partner_changes: int = 0  # the sim's: takeovers found on its command streams (wmm_sim.takeover)
 
     def values(self) -> list[tuple[str, str]]:
         """The status' key-value pairs."""
@@ -242,6 +243,7 @@ class EndOfRun:
         rates = [] if self.steps_per_s is None else [("steps_per_s", f"{self.steps_per_s:.1f}"),
                                                      ("nominal_steps_per_s", f"{self.nominal_steps_per_s:g}")]
         return [("mode", self.mode), ("reason", self.reason), ("last_stamp_ns", last), *rates,
+                ("partner_changes", str(self.partner_changes)),
                 *((f"{_PUBLISHED}{t}", str(n)) for t, n in sorted(self.published.items()))]
 
     @classmethod
@@ -256,7 +258,9 @@ class EndOfRun:
             rates = (float(rate), float(nominal)) if rate and nominal else (None, None)
             if rates[0] is not None and not all(math.isfinite(x) and x >= 0 for x in rates):
                 rates = (None, None)
-            return cls(values["mode"], values.get("reason", ""), int(last) if last else None, published, *rates)
+            changes = int(values.get("partner_changes") or 0)
+            return cls(values["mode"], values.get("reason", ""), int(last) if last else None, published, *rates,
+                       max(changes, 0))
         except (KeyError, ValueError):
             return None
 

@@ -42,6 +42,7 @@ from wmm_control.loop_stats import Counters, LoopStats, NullLog
 from wmm_control.protocol import Partner, PendingState, Reason, log_due
 from wmm_control.wire import CommandDecoder, JointCommandDecoder
 from wmm_sim.fair_lock import FairLock
+from wmm_sim.takeover import TakeoverWatch
 
 __all__ = ["SimStepper", "SimOutbox", "StepObserver", "run_realtime", "MAX_LAG_PERIODS", "COMMAND_WINDOW",
            "COMMAND_PARTNER_TIMEOUT_S", "STALL_REPORT_S", "OK", "WARN", "ERROR"]
@@ -138,6 +139,9 @@ class SimStepper:
         self.pending = PendingState()  # lockstep (and the realtime start): the state waiting for its answer
         self.jcmd_partner = Partner(max_gap=COMMAND_WINDOW, timeout_s=COMMAND_PARTNER_TIMEOUT_S)
         self.array_partner = Partner(max_gap=1, timeout_s=COMMAND_PARTNER_TIMEOUT_S)
+        # a second writer answering alongside the partner (docs/safety.md): partner changes, an ERROR
+        self.jcmd_watch = TakeoverWatch("joint_commands", jumps=mode == "lockstep")
+        self.array_watch = TakeoverWatch("commands", jumps=False)
         self.rejected, self.events = Counters(), Counters()
         self.stats = LoopStats("step")
         self.js_seq = 0  # states published = the sequence number of the last joint_states message
@@ -323,8 +327,9 @@ class SimStepper:
         now = self.clock()
         partner = self.jcmd_partner
         if not partner.check(seq, now):
-            self.reject(Reason.FOREIGN_PUBLISHER)
+            self._foreign(self.jcmd_watch, partner, seq)
             return
+        self.jcmd_watch.seen()
         dec = self._jdecoder
         reason = dec.decode(msg)
         if reason:
@@ -337,7 +342,7 @@ class SimStepper:
             if dec.stamp_ns > self.clock_ns:  # (the sim time in force: a step taken ahead is not yet in force)
                 self.reject(Reason.COMMAND_FUTURE)
                 return
-            partner.accept(seq, now)
+            self._accept(self.jcmd_watch, partner, seq, now)
             self._take(dec.tau, dec.stamp_ns)
             return
         reason = self.pending.answer(dec.stamp_ns, dec.echo)
@@ -347,7 +352,7 @@ class SimStepper:
             else:
                 self.reject(reason)
             return  # never consumed; the partner moves on only with an answer it took
-        partner.accept(seq, now)
+        self._accept(self.jcmd_watch, partner, seq, now)
         self.pending.clear(answered=True)
         if self.mode == "realtime":  # the answer to t = 0: the run starts with it
             self._take(dec.tau, dec.stamp_ns)
@@ -369,10 +374,36 @@ class SimStepper:
         if self.mode == "lockstep":
             self.reject(Reason.COMMAND_ARRAY_IN_LOCKSTEP)
             return
-        if not self.array_partner.admit(seq, self.clock()):
-            self.reject(Reason.FOREIGN_PUBLISHER)
+        partner, now = self.array_partner, self.clock()
+        if not partner.check(seq, now):
+            self._foreign(self.array_watch, partner, seq)
             return
+        self._accept(self.array_watch, partner, seq, now)
         self._take(self._decoder.tau, None)
+
+    def _foreign(self, watch: TakeoverWatch, partner: Partner, seq: int | None) -> None:
+        """A command refused as foreign: counted, and shown to the takeover watch."""
+        self.reject(Reason.FOREIGN_PUBLISHER)
+        if watch.foreign(seq, partner.last, self.clock_seq):
+            self._partner_changed(watch, partner)
+
+    def _accept(self, watch: TakeoverWatch, partner: Partner, seq: int | None, now: float) -> None:
+        """The partner moves on to ``seq`` (a takeover found by its numbering counts as a pairing)."""
+        last = partner.last
+        pairing = seq is not None and (last is None or not last < seq <= last + partner.max_gap)
+        partner.accept(seq, now)
+        if watch.accepted(seq, last, self.clock_seq, pairing=pairing):
+            self._partner_changed(watch, partner)
+
+    def _partner_changed(self, watch: TakeoverWatch, partner: Partner) -> None:
+        partner.pairings += 1  # a takeover is a pairing change (controller_pairings)
+        self.events.add("partner_changes")
+        self.log.error(watch.line)
+
+    @property
+    def partner_changes(self) -> int:
+        """Takeovers found on both command streams (:mod:`wmm_sim.takeover`)."""
+        return self.jcmd_watch.changes + self.array_watch.changes
 
     def _advance(self, tau: np.ndarray) -> None:
         """Lockstep: one plant step under tau, then the next state (unless the run ended)."""
@@ -502,6 +533,8 @@ class SimStepper:
         self.tau_applied = None
         self.k = 0
         self.stats.restart()
+        self.jcmd_watch.reset()
+        self.array_watch.reset()
         self.events.add("resets")
         if self.started:
             self.publish_state()
@@ -544,9 +577,18 @@ class SimStepper:
         nominal = self.nominal_steps_per_s
         if rate is not None:
             values += [("steps_per_s", f"{rate:.1f}"), ("nominal_steps_per_s", f"{nominal:g}")]
+        takeover = self.jcmd_watch.line or self.array_watch.line
+        for watch in (self.jcmd_watch, self.array_watch):
+            watch.report()
+        foreign = self.jcmd_watch.sustained_foreign() or self.array_watch.sustained_foreign()
+        values += [("partner_changes", str(self.partner_changes)), ("takeover", takeover)]
         level, message = OK, "running"
         if clock_error:
             level, message = ERROR, clock_error
+        elif takeover:  # for the rest of the run: the run is not what one controller did
+            level, message = ERROR, takeover
+        elif foreign:
+            level, message = ERROR, foreign
         elif rate is not None and rate < RATE_WARN * nominal:
             level = ERROR if rate < RATE_ERROR * nominal else WARN
             message = f"realtime not held: {rate:.0f} of {nominal:g} steps/s"

@@ -45,6 +45,7 @@ class Run:
     notes: list[str] = field(default_factory=list)
     counts: dict = field(default_factory=dict)
     problem: str | None = None  # why the run is not a complete one (analysed all the same), else None
+    integrity: str | None = None  # why the run cannot be trusted (a controller takeover: exit 4), else None
     ratios: dict | None = None  # with --compare: this run / the other (compare_ratios.json), else None
     robot: object = None  # the sim's robot file, loaded once (a LoadedRobot) for the figures and the render
 
@@ -127,7 +128,7 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
         problems = [p for p in (None if br.complete else _incomplete(br), rec.problem) if p]
         metrics = json_native({**bag_metrics(br, scn), **rec.metrics})
         return Run(path, "bag", br.name, scn, br.ts, br.outputs, br.actuators, metrics, notes,
-                   br.counts, "; ".join(problems) or None, robot=br.robot)
+                   br.counts, "; ".join(problems) or None, robot=br.robot, integrity=rec.integrity or None)
     if _holds_bag_files(path):
         raise BagError(f"{path} has no metadata.yaml (the recorder was cut off?): repair it with "
                        f"`wmm bag repair {path}`")

@@ -541,6 +541,9 @@ class RecorderNode(Node):
             self.finish_reason = f"the run ended ({self.end.reason}); INCOMPLETE, lost: {self.incomplete}"
         else:
             self.finish_reason = f"the run ended ({self.end.reason}), every message recorded"
+        if self.end is not None and self.end.partner_changes:
+            self.finish_reason += (f"; the sim found {self.end.partner_changes} controller takeover(s) "
+                                   "(wmm.partner_changes): the run is not one controller's")
 
     def _fetch_params(self) -> None:
         for name, client in self._param_clients.items():
@@ -579,7 +582,8 @@ class RecorderNode(Node):
             self.get_logger().warn(f"parameters of {', '.join(missing)} not fetched (node not running?)")
         self.bag.close()
         counts = ", ".join(f"{t} {n}" for t, n in sorted(self.bag.counts.items()))
-        log = self.get_logger().error if self.incomplete else self.get_logger().info
+        takeover = self.end is not None and self.end.partner_changes
+        log = self.get_logger().error if self.incomplete or takeover else self.get_logger().info
         log(f"wrote {self.bag.path} ({self.finish_reason or 'stopped'}): {counts}"
             + (f"; INCOMPLETE, lost: {self.incomplete}" if self.incomplete and "INCOMPLETE" not in self.finish_reason
                else ""))
@@ -595,10 +599,13 @@ class RecorderNode(Node):
                            ("wmm.published", self.published), ("wmm.kept", self.kept)):
             self.bag.set_custom_data(key, json.dumps(value, sort_keys=True))
         end = self.end
+        if end is not None:  # the sim's count of controller takeovers (docs/safety.md): exit 4 from analyze
+            self.bag.set_custom_data("wmm.partner_changes", str(end.partner_changes))
         self.bag.set_custom_data("wmm.end_of_run", json.dumps(
             None if end is None else {"mode": end.mode, "reason": end.reason, "last_stamp_ns": end.last_stamp_ns,
                                       "published": end.published, "missing": self.incomplete,
                                       "steps_per_s": end.steps_per_s, "nominal_steps_per_s": end.nominal_steps_per_s,
+                                      "partner_changes": end.partner_changes,
                                       "controller_published": None if self.ctrl_end is None
                                       else self.ctrl_end.published}, sort_keys=True))
 

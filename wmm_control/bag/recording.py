@@ -3,7 +3,8 @@
 The recorder (:mod:`wmm_control.bag.recorder_node`) writes in ``custom_data``: ``wmm.lost`` (per topic, the run's
 messages the bag does not hold: for an announced stream exactly published − recorded), ``wmm.published`` (the
 announced totals: the streams whose accounting is exact) and ``wmm.end_of_run`` (the sim's announcement, with the
-steps per wall second a realtime run held). :func:`recording_report` turns them into the one line `wmm analyze` and
+steps per wall second a realtime run held) and ``wmm.partner_changes`` (the controller takeovers the sim found,
+:mod:`wmm_sim.takeover`). :func:`recording_report` turns them into the one line `wmm analyze` and
 `wmm demo` print, the metrics they add, and whether the bag is complete — the same numbers as the recorder's own
 last log line and metadata.yaml.
 """
@@ -28,6 +29,7 @@ class RecordingReport:
     problem: str = ""
     line: str = ""
     metrics: dict = field(default_factory=dict)
+    integrity: str = ""  # one line when the run cannot be trusted (a controller takeover): exit 4
 
 
 def _json(custom: dict, key: str, default):
@@ -64,6 +66,16 @@ def recording_report(custom: dict) -> RecordingReport:
     if lost:
         parts = [f"{t} {n} of {published[t]}" if t in published else f"{t} {n}" for t, n in sorted(lost.items())]
         rep.problem = f"bag INCOMPLETE: {total} messages of the run not recorded: {', '.join(parts)}"
+    if "wmm.partner_changes" in custom:  # (bags recorded before it have no such entry: no metric either)
+        try:
+            changes = int(str(custom["wmm.partner_changes"]).strip())
+        except ValueError:
+            changes = -1
+        rep.metrics["partner_changes"] = changes
+        if changes:
+            rep.integrity = ("controller takeover: the sim found " + (f"{changes} partner change(s)" if changes > 0
+                             else "a malformed count") + " on its command streams (wmm.partner_changes): "
+                             "the run is not one controller's")
     rate, nominal = _rate(end.get("steps_per_s")), _rate(end.get("nominal_steps_per_s"))
     if rate is not None and nominal:
         rep.metrics["realtime_steps_per_s"] = rate

@@ -8,7 +8,9 @@ Exit codes: 0 = analysed; 1 = analysed (metrics.json and figures written) but th
 its sim did not reach the scenario's duration (a locked-out or stopped run; one line on stderr says how far it
 got); 2 = BAG cannot be read, or --out cannot be written (one line on stderr; nothing written, no output folder
 created; --out is checked before BAG is read); 3 = analysed and written, but the run diverged (metrics.json
-``diverged``; one line on stderr says why; before an incomplete run's line when both).
+``diverged``; one line on stderr says why; before an incomplete run's line when both); 4 = analysed and written,
+but the run cannot be trusted: the sim found a controller takeover (``wmm.partner_changes``, metrics.json
+``partner_changes``). When several apply, the highest code wins (:mod:`wmm_control.exits`).
 
 The results are written into a fresh folder first and then moved into DIR (:func:`wmm_control.outputs.staged`):
 a symlink named like one of them is replaced, never written through.
@@ -20,7 +22,8 @@ import argparse
 import sys
 
 from wmm_control.outputs import check_out_dir, staged
-from wmm_control.tools.run import DIVERGED_EXIT, diverged_line
+from wmm_control.exits import DIVERGED, INCOMPLETE, INTEGRITY, OK, worst
+from wmm_control.tools.run import diverged_line
 
 __all__ = ["add_arguments", "main"]
 
@@ -42,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Analyse; print the summary table and where the files are; 1 (with the reason) for an incomplete run, 3
-    for a diverged one."""
+    for a diverged one, 4 for a takeover (the highest wins)."""
     from wmm_control.bag.analysis import analyze
     from wmm_control.bag.summary import ratio_table, summary_table
 
@@ -59,11 +62,14 @@ def main(args: argparse.Namespace) -> int:
     written = ["metrics.json"] + (["metrics_compare.json", "compare_ratios.json"] if run.ratios is not None else [])
     print(f"wrote {', '.join(str(out / f) for f in written)}"
           + (f" and {len(paths)} figures in {out / 'figures'}" if paths else ""))
-    status = 0
+    codes = [OK]
     if run.metrics.get("diverged"):
         print(diverged_line("analyze", run.metrics, out / "metrics.json"), file=sys.stderr)
-        status = DIVERGED_EXIT
+        codes.append(DIVERGED)
     if run.problem:
         print(f"wmm analyze: {run.problem}; metrics.json written ({out / 'metrics.json'})", file=sys.stderr)
-        status = status or 1
-    return status
+        codes.append(INCOMPLETE)
+    if run.integrity:
+        print(f"wmm analyze: {run.integrity}; metrics.json written ({out / 'metrics.json'})", file=sys.stderr)
+        codes.append(INTEGRITY)
+    return worst(*codes)

@@ -22,6 +22,7 @@ from pathlib import Path
 import yaml
 
 from wmm_control.errors import ConfigError
+from wmm_control.exits import INTEGRITY
 from wmm_control.protocol import END_ACK_TIMEOUT_S
 from wmm_control.outputs import check_out_dir, make_dir, staged, write_file
 from wmm_control.scenario import nest
@@ -188,7 +189,8 @@ def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None,
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run the stack, analyse the bag, print the summary; 0 when the run completed and the bag is complete."""
+    """Run the stack, analyse the bag, print the summary; 0 when the run completed and the bag is complete, 1 when
+    not, 4 when the sim found a controller takeover (wmm_control.exits)."""
     from wmm_control.bag.analysis import analyze
     from wmm_control.bag.summary import summary_table
     from wmm_control.runner import build_experiment
@@ -258,6 +260,9 @@ def main(args: argparse.Namespace) -> int:
     ok = _report(run, out, bag, figures, wall, duration, steps)
     if args.check_headless:
         ok &= _check_headless(scn, run.metrics)
+    if run.integrity:  # a controller takeover: the highest exit code (wmm_control.exits)
+        print(f"wmm demo: {run.integrity}", file=sys.stderr)
+        return INTEGRITY
     return 0 if ok else 1
 
 

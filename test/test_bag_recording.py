@@ -57,3 +57,21 @@ def test_any_custom_data_gives_a_report_with_json_native_metrics(custom):
     json.dumps(rep.metrics, allow_nan=False)  # JSON-native and finite
     assert isinstance(rep.problem, str) and "\n" not in rep.problem
     assert rep.metrics["recording_complete"] == (rep.metrics["recording_lost"] == 0)
+
+
+def test_the_sims_own_command_counts_replace_the_bags_and_a_takeover_is_an_integrity_line():
+    """A takeover run: the bag holds the rogue's commands and the displaced controller's; command_count is what
+    the sim took, the refused ones by reason beside it; wmm.partner_changes ≥ 1 is the integrity line (exit 4)."""
+    end = {"mode": "lockstep", "commands_accepted": 3000, "commands_refused": {"foreign_publisher": 1752}}
+    custom = {**_custom({}, {"/clock": 3001}, end), "wmm.partner_changes": "1"}
+    rep = recording_report(custom)
+    assert rep.metrics["command_count"] == 3000
+    assert rep.metrics["commands_refused"] == {"foreign_publisher": 1752}
+    assert rep.metrics["partner_changes"] == 1 and "controller takeover" in rep.integrity
+    assert rep.problem == ""  # (complete: the integrity line is its own)
+    clean = recording_report({**_custom({}, {"/clock": 3001}, end), "wmm.partner_changes": "0"})
+    assert clean.integrity == "" and clean.metrics["partner_changes"] == 0
+    old = recording_report(_custom({}, {"/clock": 3001}, {"mode": "lockstep"}))  # a bag from before: neither
+    assert "command_count" not in old.metrics and "partner_changes" not in old.metrics and old.integrity == ""
+    bad = recording_report({**_custom({}, {}, end), "wmm.partner_changes": "many"})
+    assert bad.metrics["partner_changes"] == -1 and "malformed" in bad.integrity  # never silently trusted

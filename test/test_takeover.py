@@ -218,3 +218,16 @@ def test_the_end_of_run_announcement_carries_the_partner_changes():
     old = dict(end.values())
     del old["partner_changes"]  # an announcement from before: none
     assert EndOfRun.from_values(old).partner_changes == 0
+
+
+def test_a_contest_whose_distance_drifts_is_one_partner_change():
+    """The displaced controller reads states with depth 1 and skips those it read too late: its distance to the
+    partner grows by one every few steps. Still one takeover (measured: 6 before the episode followed it)."""
+    w = TakeoverWatch("joint_commands", jumps=False)
+    last = seq = 100
+    for step in range(20 * CONTEST_STEPS):
+        last += 1
+        if step % 20:
+            seq += 1  # one state in twenty not answered
+        w.foreign(seq - 5, last, step)
+    assert w.changes == 1

@@ -11,6 +11,7 @@ turns ERROR ("controller takeover suspected"), the bag's ``wmm.partner_changes``
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -54,9 +55,12 @@ class Impersonator(Observer):
             self.ctl_seq = max(self.ctl_seq, info["publication_sequence_number"])
 
     def number_ahead(self) -> None:
-        """Fillers (wrong length: refused) until the rogue's next number is AHEAD past the controller's."""
+        """Fillers (wrong length: refused) until the rogue's next number is AHEAD past the controller's newest
+        (looked at again after each round: the controller moves on meanwhile)."""
         while self.own < self.ctl_seq + AHEAD - 1:
-            self._publish(JointState(name=["x"], effort=[0.0]))
+            while self.own < self.ctl_seq + AHEAD - 1:
+                self._publish(JointState(name=["x"], effort=[0.0]))
+            self.executor.spin_once(timeout_sec=0.0)
         self.armed = True
 
     def _on_state(self, msg: JointState, info) -> None:
@@ -97,6 +101,11 @@ def _check(out: Path, text: str, demo: subprocess.Popen, rogue: Impersonator, tm
     changes = int(custom["custom_data"]["wmm.partner_changes"])
     assert changes >= 1, custom["custom_data"]
     print("\n".join(line for line in text.splitlines() if "takeover" in line or "refused" in line))
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["partner_changes"] == changes
+    assert metrics["commands_refused"].get("foreign_publisher", 0) > 0, metrics["commands_refused"]
+    assert metrics["command_count"] <= metrics["state_count"] + 10, metrics  # what the sim took, not the bag's
+    assert metrics["zero_effort_ticks"] > 1000, metrics  # the rogue's zero effort was applied: a real takeover
     sim = rogue.history.get("wmm_sim", [])
     assert any(level == 2 and "takeover" in message for level, message, _ in sim), rogue.messages
     again = subprocess.run([WMM, "analyze", str(out), "--out", str(tmp_path / "again"), "--no-figures"],

@@ -223,6 +223,7 @@ END_OF_RUN_STATUS = "wmm_sim: end_of_run"  # the DiagnosticStatus name of the si
 CONTROLLER_END_STATUS = "wmm_controller: end_of_run"  # ... and of the controller's answer to it (its totals)
 END_STATUSES = (END_OF_RUN_STATUS, CONTROLLER_END_STATUS)
 _PUBLISHED = "published:"
+_REFUSED = "refused/"  # EndOfRun: the sim's refused commands by reason, under this prefix
 
 
 @dataclass
@@ -236,6 +237,8 @@ class EndOfRun:
     steps_per_s: float | None = None  # realtime: the steps per wall second the run held (the sim's)
     nominal_steps_per_s: float | None = None  # ... and 1/dt
     partner_changes: int = 0  # the sim's: takeovers found on its command streams (wmm_sim.takeover)
+    commands_accepted: int | None = None  # the sim's: commands it took (None: not announced)
+    commands_refused: dict[str, int] = field(default_factory=dict)  # the sim's: reason -> commands refused
 
     def values(self) -> list[tuple[str, str]]:
         """The status' key-value pairs."""
@@ -244,6 +247,8 @@ class EndOfRun:
                                                      ("nominal_steps_per_s", f"{self.nominal_steps_per_s:g}")]
         return [("mode", self.mode), ("reason", self.reason), ("last_stamp_ns", last), *rates,
                 ("partner_changes", str(self.partner_changes)),
+                *(() if self.commands_accepted is None else (("commands_accepted", str(self.commands_accepted)),)),
+                *((f"{_REFUSED}{r}", str(n)) for r, n in sorted(self.commands_refused.items())),
                 *((f"{_PUBLISHED}{t}", str(n)) for t, n in sorted(self.published.items()))]
 
     @classmethod
@@ -259,8 +264,11 @@ class EndOfRun:
             if rates[0] is not None and not all(math.isfinite(x) and x >= 0 for x in rates):
                 rates = (None, None)
             changes = int(values.get("partner_changes") or 0)
+            accepted = values.get("commands_accepted")
+            refused = {k[len(_REFUSED):]: int(v) for k, v in values.items() if k.startswith(_REFUSED)}
             return cls(values["mode"], values.get("reason", ""), int(last) if last else None, published, *rates,
-                       max(changes, 0))
+                       max(changes, 0), int(accepted) if accepted else None,
+                       {r: n for r, n in refused.items() if n >= 0})
         except (KeyError, ValueError):
             return None
 

@@ -142,7 +142,8 @@ class SimStepper:
         # a second writer answering alongside the partner (docs/safety.md): partner changes, an ERROR
         self.jcmd_watch = TakeoverWatch("joint_commands", jumps=mode == "lockstep")
         self.array_watch = TakeoverWatch("commands", jumps=False)
-        self.rejected, self.events = Counters(), Counters()
+        self.rejected, self.events = Counters(), Counters()  # refused commands by reason; events
+        self.commands_accepted = 0  # commands taken (both streams; a realtime run's keep the newest)
         self.stats = LoopStats("step")
         self.js_seq = 0  # states published = the sequence number of the last joint_states message
         self.clock_seq = 0  # sim times published (/clock messages)
@@ -392,6 +393,7 @@ class SimStepper:
         last = partner.last
         pairing = seq is not None and (last is None or not last < seq <= last + partner.max_gap)
         partner.accept(seq, now)
+        self.commands_accepted += 1
         if watch.accepted(seq, last, self.clock_seq, pairing=pairing):
             self._partner_changed(watch, partner)
 

@@ -18,8 +18,9 @@ prevented without writer identities; it can be seen. :class:`TakeoverWatch` rais
   the states in flight), so skipped numbers mean the writer followed is not the one numbered before. Realtime
   readers keep the newest commands and may skip numbers, so there the contest alone decides.
 
-Each detection is one *partner change* (also counted as a pairing); an episode ends when the contest has been
-quiet for ``CONTEST_GAP`` steps, so a second takeover later counts again. What it cannot catch: a rogue that
+Each detection is one *partner change* (also counted as a pairing); an episode lasts while foreign commands keep
+coming (the displaced writer's distance drifts when it skips states it read too late) and ends after
+``CONTEST_GAP`` steps without one, so a second takeover later counts again. What it cannot catch: a rogue that
 stops the real controller first (one writer again: a normal-looking pairing after a silence), or one that
 answers only some states, fewer than ``CONTEST_STEPS`` close together.
 """
@@ -57,6 +58,7 @@ class TakeoverWatch:
         self._anchors: dict[int, list[int]] = {}  # distance → [last step, distinct steps, first step]
         self._jump_step: int | None = None  # the sim step of the last jump found
         self._active: int | None = None  # the distance of the contest in progress
+        self._active_last = 0  # the sim step of its latest foreign command
         self._seen = 0  # messages within the window since the last accepted one
         self._rates: deque[int] = deque(maxlen=FOREIGN_REPORTS)  # foreign messages per report
         self._at_report = 0
@@ -66,6 +68,11 @@ class TakeoverWatch:
         """A message numbered ``seq`` was refused as foreign while the partner's last number was ``last``, at sim
         step ``step``. True when this makes a (new) contest."""
         self.foreign_total += 1
+        if self._active is not None:  # a contest in progress goes on while foreign commands keep coming (the
+            if step - self._active_last > self.contest_gap:  # displaced writer's distance drifts as it skips
+                self._active = None  # states it did not read in time); quiet for contest_gap steps: it ended
+            else:
+                self._active_last = step
         if seq is None or last is None:
             return False
         d = last - seq
@@ -79,8 +86,6 @@ class TakeoverWatch:
         entry = self._anchors[anchor]
         if step == entry[0]:
             return False  # the same step (a re-offer answered again, a burst): not a new sign
-        if self._active is not None and step - self._anchors.get(self._active, [-10**18])[0] > self.contest_gap:
-            self._active = None  # the earlier contest went quiet: a new one counts again
         if step - entry[0] <= self.contest_gap:
             entry[1] += 1
         else:
@@ -88,7 +93,7 @@ class TakeoverWatch:
         entry[0] = step
         if entry[1] < self.contest_steps or self._active is not None:
             return False
-        self._active = anchor
+        self._active, self._active_last = anchor, step
         if self._jump_step is not None and self._jump_step >= entry[2] - self.contest_gap:
             return False  # the displaced writer of the takeover its jump already counted: the same change
         self._raise(f"a second writer on {self.topic} numbers {anchor} behind the partner at {entry[1]} steps "

@@ -606,6 +606,8 @@ class RecorderNode(Node):
                                       "published": end.published, "missing": self.incomplete,
                                       "steps_per_s": end.steps_per_s, "nominal_steps_per_s": end.nominal_steps_per_s,
                                       "partner_changes": end.partner_changes,
+                                      "commands_accepted": end.commands_accepted,
+                                      "commands_refused": end.commands_refused,
                                       "controller_published": None if self.ctrl_end is None
                                       else self.ctrl_end.published}, sort_keys=True))
 

@@ -4,7 +4,8 @@ The recorder (:mod:`wmm_control.bag.recorder_node`) writes in ``custom_data``: `
 messages the bag does not hold: for an announced stream exactly published − recorded), ``wmm.published`` (the
 announced totals: the streams whose accounting is exact) and ``wmm.end_of_run`` (the sim's announcement, with the
 steps per wall second a realtime run held) and ``wmm.partner_changes`` (the controller takeovers the sim found,
-:mod:`wmm_sim.takeover`). :func:`recording_report` turns them into the one line `wmm analyze` and
+:mod:`wmm_sim.takeover`). Where the announcement has the sim's own command counts, ``command_count`` is the
+commands it accepted and ``commands_refused`` those it refused, by reason. :func:`recording_report` turns them into the one line `wmm analyze` and
 `wmm demo` print, the metrics they add, and whether the bag is complete — the same numbers as the recorder's own
 last log line and metadata.yaml.
 """
@@ -76,6 +77,12 @@ def recording_report(custom: dict) -> RecordingReport:
             rep.integrity = ("controller takeover: the sim found " + (f"{changes} partner change(s)" if changes > 0
                              else "a malformed count") + " on its command streams (wmm.partner_changes): "
                              "the run is not one controller's")
+    accepted = end.get("commands_accepted")
+    if isinstance(accepted, int) and not isinstance(accepted, bool) and accepted >= 0:
+        # the sim's own count of the commands it took (a foreign writer's, recorded too, are not): it replaces
+        # the bag's count of takeable commands; the refused ones by reason beside it
+        rep.metrics["command_count"] = accepted
+        rep.metrics["commands_refused"] = _counts(end.get("commands_refused"))
     rate, nominal = _rate(end.get("steps_per_s")), _rate(end.get("nominal_steps_per_s"))
     if rate is not None and nominal:
         rep.metrics["realtime_steps_per_s"] = rate

@@ -45,7 +45,11 @@ def summary_table(m: dict) -> str:
     lines += ["", f"saturated steps: {100 * m['saturation_fraction']:.1f} % · finite: {'yes' if m['finite'] else 'NO'}"
                   f" · {timing}"]
     if "state_count" in m:  # a bag: what the loop did
-        lines.append(f"loop: {m['state_count']} states, {m['law_ticks']} law ticks, {m['command_count']} commands; "
+        refused = m.get("commands_refused") or {}
+        accepted = (f" accepted ({sum(refused.values())} refused: "
+                    + ", ".join(f"{r} {n}" for r, n in sorted(refused.items())) + ")") if refused else ""
+        lines.append(f"loop: {m['state_count']} states, {m['law_ticks']} law ticks, {m['command_count']} commands"
+                     f"{accepted}; "
                      f"{m['zero_effort_ticks']} states at zero effort, {100 * m['late_command_fraction']:.1f} % "
                      f"answered late or not at all; sim time {m['sim_time_s']:.3f} s of {m['scenario_duration_s']:g} s"
                      + ("" if m["complete"] else " — INCOMPLETE"))

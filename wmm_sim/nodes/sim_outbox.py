@@ -112,7 +112,8 @@ class DdsSimOutbox:
         end = EndOfRun(stepper.mode, reason, stepper.last_state_ns,
                        {canonical(topics.CLOCK): stepper.clock_seq, canonical(topics.JOINT_STATES): stepper.js_seq,
                         canonical(topics.ODOM): stepper.js_seq, canonical(topics.APPLIED): stepper.applied_seq},
-                       rate, None if rate is None else stepper.nominal_steps_per_s, stepper.partner_changes)
+                       rate, None if rate is None else stepper.nominal_steps_per_s, stepper.partner_changes,
+                       stepper.commands_accepted, dict(stepper.rejected))
         self.status(stepper.k * stepper.dt_ns, 0, reason, end.values(), name=END_OF_RUN_STATUS)
 
     @property

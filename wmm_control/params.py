@@ -16,7 +16,7 @@ import numpy as np
 
 from wmm_control.errors import ConfigError
 
-__all__ = ["ParamSpec", "SCHEMAS", "NODE_NAMES", "coerce", "defaults", "vector"]
+__all__ = ["ParamSpec", "SCHEMAS", "NODE_NAMES", "GAIN_MAX", "coerce", "defaults", "vector"]
 
 FLOAT, INT, BOOL, STR, FLOATS, STRS = "double", "integer", "bool", "string", "double_array", "string_array"
 
@@ -51,6 +51,11 @@ def _pos(name, typ, default, desc, hi=float("inf"), **kw):
 
 
 INF = float("inf")
+#: The upper bound of gains.kp/ki/kd/beta1/beta2. Why: (i) it keeps every product of the SPR check (48)
+#: (k_p k_d, β1 k_p, β2 k_d, c1², 4 c2 c0: at most ~1e25) finite, far below the float maximum 1.8e308 (gains.kp
+#: = 1e308 was once accepted live with an overflow RuntimeWarning in the check); (ii) it is far above any gain
+#: a user tunes (the defaults are 50; `wmm tune` searches 10-200 and found k_p ≈ 180).
+GAIN_MAX = 1e6
 
 CONTROLLER = [
     _p("controller", STR, "neural_ppf", "control law: the paper's (52) or the comparison (71)",
@@ -65,11 +70,11 @@ CONTROLLER = [
        "θ_d [rad]: desired arm configuration placing the virtual point P_R (10)", -10.0, 10.0, live=False),
     _p("nominal_compensation", BOOL, False,
        "add the model-known part of N(x_w) (31) as feedforward (false = exactly the paper)"),
-    _pos("gains.kp", FLOATS, [50.0] * 4, "K_P (per output; SPR (48): > 0)"),
-    _pos("gains.ki", FLOATS, [4.0] * 4, "K_I (per output; SPR (48): > 0)"),
-    _pos("gains.kd", FLOATS, [50.0] * 4, "K_D (per output; SPR (48): > 0)"),
-    _pos("gains.beta1", FLOATS, [], "β1 of (47) (empty = k_p/k_d, (48))"),
-    _pos("gains.beta2", FLOATS, [], "β2 of (47) (empty = k_i/k_d, (48))"),
+    _pos("gains.kp", FLOATS, [50.0] * 4, "K_P (per output; SPR (48): > 0)", GAIN_MAX),
+    _pos("gains.ki", FLOATS, [4.0] * 4, "K_I (per output; SPR (48): > 0)", GAIN_MAX),
+    _pos("gains.kd", FLOATS, [50.0] * 4, "K_D (per output; SPR (48): > 0)", GAIN_MAX),
+    _pos("gains.beta1", FLOATS, [], "β1 of (47) (empty = k_p/k_d, (48))", GAIN_MAX),
+    _pos("gains.beta2", FLOATS, [], "β2 of (47) (empty = k_i/k_d, (48))", GAIN_MAX),
     _pos("ppf.a", FLOATS, [4.0, 4.0, 2.5, 2.5], "a_j of (17): lower bound −a_j μ_j"),
     _pos("ppf.b", FLOATS, [4.0, 4.0, 2.5, 2.5], "b_j of (17): upper bound b_j μ_j"),
     _pos("ppf.p", FLOATS, [2.0] * 4, "p_j of the transformation (25)"),

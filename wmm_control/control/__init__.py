@@ -40,7 +40,7 @@ class Controller(Protocol):
     name: str  #: the value of the ``controller`` parameter that builds it
     p: int  #: number of outputs = number of actuators
     dt: float  #: [s] the control period 1 / rate_hz, the Euler step of the adaptive laws
-    tau_max: float  #: [N·m] the law's own saturation (``limits.torque``)
+    tau_max: float  #: [N·m] the law's own saturation: ``limits.torque``, at most the robot's lowest rating
     ppf: PPF  #: the scenario's envelope (17)-(18): the law's own (52), or the figures' and metrics' (71)
     state: ControllerState  #: the adaptive state, advanced by ``step``, set back by ``reset``
 

@@ -13,6 +13,10 @@ a quadratic c2 w² + c1 w + c0 in w = ω² ≥ 0, so (ii)-(iii) hold iff c2 > 0,
 With the paper's choice β1 = k_p/k_d, β2 = k_i/k_d, its conditions k_p < k_d², k_p k_d > k_i,
 k_p² > 2 k_i k_d imply c2 > 0, Hurwitz and c1 > 0: they are sufficient, not necessary (c1 < 0 with
 c1² < 4 c2 c0 is SPR too). We check the exact conditions, so every SPR gain set is accepted.
+
+Every gain and β (given, or derived as k_p/k_d, k_i/k_d) is first checked to be finite and ≤ GAIN_MAX
+(wmm_control.params: 1e6): then every product below is at most ~1e25, with no overflow (and no RuntimeWarning).
+A derived β beyond it is never SPR anyway: c2 > 0 needs β1 < k_d, and Hurwitz gives β2 = k_i/k_d < k_p.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wmm_control.errors import ConfigError
+from wmm_control.params import GAIN_MAX
 
 __all__ = ["PIDGains", "spr_reason", "re_H"]
 
@@ -36,6 +41,10 @@ def spr_reason(kp: float, ki: float, kd: float, beta1: float, beta2: float) -> s
     """None if H(s) of (48) is SPR, else the reason (naming the paper's condition where it applies)."""
     if not (kd > 0 and ki > 0 and kp > 0):
         return f"k_p, k_i, k_d must be > 0 (got k_p={kp}, k_i={ki}, k_d={kd})"
+    big = [f"{n} = {x:g}" for n, x in (("k_p", kp), ("k_i", ki), ("k_d", kd), ("β1", beta1), ("β2", beta2))
+           if not x <= GAIN_MAX]  # (also NaN)
+    if big:
+        return f"{', '.join(big)} above GAIN_MAX = {GAIN_MAX:g} (the bound that keeps this check finite)"
     if not kp * kd > ki:
         return f"k_p k_d > k_i fails ({kp * kd:g} ≤ {ki:g}): the closed loop (46) is not Hurwitz"
     if not (beta1 > 0 and beta2 > 0):
@@ -68,8 +77,9 @@ class PIDGains:
         kp, ki, kd = (np.asarray(x, dtype=float) for x in (kp, ki, kd))
         if not (kp.shape == ki.shape == kd.shape) or kp.ndim != 1:
             raise ConfigError(f"gains.kp/ki/kd must have one length, got {kp.size}, {ki.size}, {kd.size}")
-        b1 = np.asarray(beta1, dtype=float) if len(beta1) else kp / np.where(kd > 0, kd, np.nan)
-        b2 = np.asarray(beta2, dtype=float) if len(beta2) else ki / np.where(kd > 0, kd, np.nan)
+        with np.errstate(over="ignore"):  # a tiny k_d: the quotient is inf, refused by spr_reason with its value
+            b1 = np.asarray(beta1, dtype=float) if len(beta1) else kp / np.where(kd > 0, kd, np.nan)
+            b2 = np.asarray(beta2, dtype=float) if len(beta2) else ki / np.where(kd > 0, kd, np.nan)
         if b1.shape != kp.shape or b2.shape != kp.shape:
             raise ConfigError(f"gains.beta1/beta2 must have length {kp.size} (or be empty), got {b1.size}, {b2.size}")
         for j in range(kp.size):

@@ -3,7 +3,8 @@ r"""The proposed controller (52): neural adaptive feedback-linearising PID on th
 Contract (every controller here: :class:`wmm_control.control.Controller`):
 ``step(t, q, v, y_d, yd_dot, yd_ddot) -> (tau_a, Diagnostics)`` with the adaptive state explicit in
 ``self.state`` (save / restore / compare) and advanced by one control period per call. ``tau_a`` is in the
-robot file's actuator order, saturated at ``limits.torque``, always finite.
+robot file's actuator order, saturated at ``limits.torque`` (at most the robot's lowest actuator rating:
+:meth:`~wmm_control.model.description.RobotDescription.torque_cap`), always finite.
 
 Per step:
 
@@ -130,7 +131,7 @@ class NeuralPPFController:
         self.params = dict(params)
         self.gains, self.ppf, self.inputs = gains, ppf, builder
         self.dt = 1.0 / float(params["rate_hz"])
-        self.tau_max = float(params["limits.torque"])
+        self.tau_max = self.robot.desc.torque_cap(params["limits.torque"])  # ≤ the robot's rating
         self.gamma_alpha = vec("arc.gamma_alpha", 2)
         self.alpha0 = vec("arc.alpha0", 2)
         self._pack()

@@ -66,7 +66,7 @@ class PassivityARCController:
         (self.Lam0, self.Lam1, self.K), self.Gamma_theta, self.ppf = gains, Gamma_theta, ppf
         self.params = dict(params)
         self.dt = 1.0 / float(params["rate_hz"])
-        self.tau_max = float(params["limits.torque"])
+        self.tau_max = self.robot.desc.torque_cap(params["limits.torque"])  # ≤ the robot's rating
 
     @property
     def n_alpha(self) -> int:

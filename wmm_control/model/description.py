@@ -98,9 +98,16 @@ class RobotDescription:
         """Size of the controller's q = [x, y, φ, γ, q_r]: n + s + 3."""
         return 3 + self.platform.s + self.n
 
+    def torque_cap(self, limit: float) -> float:
+        """The saturation the controller applies for ``limits.torque`` = ``limit``: at most the lowest actuator
+        rating (ctrlrange) in the robot file, so that no command exceeds what an actuator is rated for (at
+        start-up and after a live set alike; the laws saturate with one τ_max for all actuators)."""
+        return min(float(limit), *self.ctrl_limit)
+
     def torque_rating_note(self, limit: float) -> str:
         """'' when ``limits.torque`` = ``limit`` is within every actuator's rating (its ctrlrange), else one line
-        saying which actuators are capped at their rating instead (the plant cannot exceed it)."""
+        saying which actuators are capped at their rating instead (the controller saturates at
+        :meth:`torque_cap`, the plant at each actuator's rating)."""
         over = [(a, r) for a, r in zip(self.actuators, self.ctrl_limit) if limit > r + 1e-12]
         if not over:
             return ""

@@ -21,7 +21,8 @@ ticks is the loop's (its module docstring, and docs/protocol.md):
 - ``ros2 param set``: the complete new parameter set is validated first (types and ranges, then the law's own
   ``configure`` on a copy of the controller: lengths, signs, SPR (48); then (17) for the current error with the
   new envelope) and refused with the reason, or accepted and applied at the next tick. Parameters that are not
-  live (and ``use_sim_time``) are read-only.
+  live (and ``use_sim_time``) are read-only. ``limits.torque`` above the robot file's rating is accepted capped
+  at the rating, at start-up and live alike (with a WARN): no command exceeds it.
 """
 
 from __future__ import annotations
@@ -259,7 +260,12 @@ class ControllerNode(Node):
         self.loop.validate(cand, changed)
 
     def _accept(self, values: dict, changed: set[str]) -> None:
+        """Applied at the next tick; a limits.torque above the rating is capped there (the laws' torque_cap), as at
+        start-up, with the same WARN (rclpy drops the reason of a successful set: the log is where it shows)."""
         self.loop.accept(values)
+        note = self.nominal.desc.torque_rating_note(values["limits.torque"]) if "limits.torque" in changed else ""
+        if note:
+            self.get_logger().warn(note)
 
     def publish_diagnostics(self) -> None:
         """One /diagnostics report (the timer calls it about once a second): a sim silent for a while on the wall

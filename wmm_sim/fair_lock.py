@@ -28,16 +28,25 @@ class FairLock:
         self._waiting = 0  # callers between their announcement and holding the lock
 
     def __enter__(self) -> "FairLock":
-        with self._count_lock:
-            self._waiting += 1
-        try:
-            self._lock.acquire()
-        finally:
-            with self._count_lock:
-                self._waiting -= 1
+        self.acquire()
         return self
 
     def __exit__(self, *exc) -> None:
+        self._lock.release()
+
+    def acquire(self, timeout_s: float | None = None) -> bool:
+        """Take the lock (announced, as ``with lock:``), waiting at most ``timeout_s`` (None: as long as it takes);
+        True when held (then :meth:`release` it)."""
+        with self._count_lock:
+            self._waiting += 1
+        try:
+            return self._lock.acquire(timeout=-1 if timeout_s is None else max(float(timeout_s), 0.0))
+        finally:
+            with self._count_lock:
+                self._waiting -= 1
+
+    def release(self) -> None:
+        """Give back a lock taken with :meth:`acquire`."""
         self._lock.release()
 
     @property

@@ -20,6 +20,10 @@
   pushing samples out of a KEEP_LAST history unseen, so every message is taken, checked and counted, and
   the partner's answer is delayed at worst, never dropped.
 - /diagnostics: RELIABLE, KEEP_LAST 10 (about 1 Hz per node).
+- services (the sim's ~/pause, ~/step, ~/reset): RELIABLE, KEEP_LAST 1,000 (``SERVICE_QOS``), as rclpy's
+  parameter services (``qos_profile_parameters``): DDS drops a request beyond the depth before the node sees it
+  (rclpy's default depth 10 left 337 of 370 concurrent calls unanswered). A client must be as deep on its side
+  (KEEP_ALL, or depth ≥ its burst): its request writer and response reader drop beyond their depth too.
 
 The recorder (wmm_control.bag.recorded_topics) offers and requests the same profiles; keep the two consistent.
 """
@@ -31,7 +35,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from wmm_control.topics import COMMAND_DEPTH, RECORDED_DEPTH  # (the topic names are wmm_control.topics')
 
 __all__ = ["STATE_QOS", "STATE_READER_REALTIME_QOS", "COMMAND_QOS", "COMMAND_READER_QOS", "INTERNALS_QOS",
-           "REFERENCE_QOS", "CLOCK_QOS", "CLOCK_READER_QOS", "DIAGNOSTICS_QOS"]
+           "REFERENCE_QOS", "CLOCK_QOS", "CLOCK_READER_QOS", "DIAGNOSTICS_QOS",
+           "SERVICE_DEPTH", "SERVICE_QOS"]
 
 
 def _reliable(depth: int, transient_local: bool = False) -> QoSProfile:
@@ -53,3 +58,5 @@ REFERENCE_QOS = _reliable(1, transient_local=True)
 CLOCK_QOS = _reliable(RECORDED_DEPTH, transient_local=True)
 CLOCK_READER_QOS = _reliable(100, transient_local=True)  # polled: every sample checked, the newest kept
 DIAGNOSTICS_QOS = _reliable(10)
+SERVICE_DEPTH = 1000
+SERVICE_QOS = _reliable(SERVICE_DEPTH)

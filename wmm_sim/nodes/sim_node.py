@@ -2,7 +2,8 @@
 
 Publishes /clock, joint_states and odom (:class:`wmm_sim.nodes.sim_outbox.DdsSimOutbox`), applies the stamped
 commands (wmm_controller/joint_commands) and, in realtime, Float64MultiArray commands (wmm_controller/commands);
-offers ``~/pause`` (std_srvs/SetBool), ``~/step`` and ``~/reset`` (std_srvs/Trigger). The plant is whatever
+offers ``~/pause`` (std_srvs/SetBool), ``~/step`` and ``~/reset`` (std_srvs/Trigger), every request answered or
+refused busy in bounded time (:mod:`wmm_sim.nodes.services`). The plant is whatever
 ``plant`` names (:func:`wmm_sim.plants.make_plant`); what it accepts follows :mod:`wmm_control.protocol`.
 
 Modes (parameter ``mode``), both in the stepper (its module docstring has the rules):
@@ -44,6 +45,7 @@ from wmm_control.params import SCHEMAS
 from wmm_control.topics import publish_every
 from wmm_sim.disturbance import Disturbance
 from wmm_sim.fair_lock import FairLock
+from wmm_sim.nodes.services import LockedServices
 from wmm_sim.nodes.handshake import RefusalLinger, StartGate
 from wmm_sim.nodes.realtime_thread import SteppingThread
 from wmm_sim.nodes.sim_outbox import DdsSimOutbox
@@ -115,9 +117,10 @@ class SimNode(Node):
         # lockstep: the commands are served by nodes.spin.HotLoop under `ros2 run`; realtime: by the stepping
         # thread itself, at each step
         self.hot_subscriptions = [self._jcmd_sub, self._cmd_sub] if self.mode == "lockstep" else []
-        self.create_service(SetBool, "~/pause", self._locked(self._on_pause))
-        self.create_service(Trigger, "~/step", self._locked(self._on_step))
-        self.create_service(Trigger, "~/reset", self._locked(self._on_reset))
+        served = LockedServices(self._lock)  # answered or refused busy, in bounded time (nodes.services)
+        self.create_service(SetBool, "~/pause", served.wrap(self._on_pause), qos_profile=qos.SERVICE_QOS)
+        self.create_service(Trigger, "~/step", served.wrap(self._on_step), qos_profile=qos.SERVICE_QOS)
+        self.create_service(Trigger, "~/reset", served.wrap(self._on_reset), qos_profile=qos.SERVICE_QOS)
         self.gate = StartGate(self, {topics.CLOCK: self.out.clock_pub, topics.JOINT_STATES: self.out.js_pub,
                                      topics.ODOM: self.out.odom_pub}, self._jcmd_sub,
                               wait_controller=self.mode == "lockstep" or P["wait_for_controller"],

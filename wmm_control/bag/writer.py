@@ -1,7 +1,8 @@
 """Writing a rosbag2 bag whose timeline is sim time, and that survives a full disk or a kill (ROS-free).
 
 :class:`BagWriter` wraps :class:`rosbags.rosbag2.Writer`: MCAP storage (zstd-compressed chunks, which
-``ros2 bag``, Foxglove and PlotJuggler read), Jazzy type definitions in the bag (MCAP schemas + RIHS01 hashes
+``ros2 bag``, Foxglove and PlotJuggler read; with the MCAP CRCs of every chunk, the data section and the
+summary, :mod:`wmm_control.bag.mcap_crc`), Jazzy type definitions in the bag (MCAP schemas + RIHS01 hashes
 in metadata.yaml), ``custom_data`` for how the bag was made. Every check that can fail is done when the bag is
 created (existing path, unwritable folder, too little free space), not at the first message. Beyond rosbags:
 
@@ -30,12 +31,13 @@ from typing import Callable
 
 import yaml
 from rosbags.interfaces import Connection, Qos
-from rosbags.rosbag2 import Writer, WriterError
+from rosbags.rosbag2 import WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk
 from rosbags.typesys import Stores, get_typestore
 
 from wmm_control.bag.errors import BagError
+from wmm_control.bag.mcap_crc import CrcWriter
 from wmm_control.bag.timeline import SimClockStamper
 
 __all__ = ["BagWriter", "SimClockStamper", "STORAGES", "CUSTOM_DATA_FILE", "RESERVE_FILE", "jazzy_typestore"]
@@ -94,7 +96,7 @@ class BagWriter:
         if free_mb < min_free_mb:
             raise BagError(f"{self.path}: only {free_mb:.1f} MB free on {parent}, need at least {min_free_mb:g} MB")
         self.typestore = jazzy_typestore()
-        self._writer = Writer(self.path, version=Writer.VERSION_LATEST, storage_plugin=STORAGES[storage])
+        self._writer = CrcWriter(self.path, version=CrcWriter.VERSION_LATEST, storage_plugin=STORAGES[storage])
         if compression == "zstd" and storage == "mcap":
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         try:
@@ -243,7 +245,7 @@ class BagWriter:
     def _mark_good(self) -> None:
         m, w = self._mcap, self._writer
         self._good = (m.bio.tell(), len(m.chunks), m.message_start_time, m.message_end_time, dict(m.channel_stats),
-                      dict(w.counts), w.min_timestamp, w.max_timestamp, dict(self.counts))
+                      dict(w.counts), w.min_timestamp, w.max_timestamp, dict(self.counts), m.data_crc)
 
     # -- failure and end ------------------------------------------------------------------------------------
     def _fail(self, err: OSError) -> None:
@@ -255,7 +257,7 @@ class BagWriter:
             self._writer.abort()
             raise BagError(f"{self.path}: {self.failure}; the bag has no index") from err
         m, w = self._mcap, self._writer
-        end, n_chunks, m_t0, m_t1, m_stats, w_counts, w_t0, w_t1, counts = self._good
+        end, n_chunks, m_t0, m_t1, m_stats, w_counts, w_t0, w_t1, counts, data_crc = self._good
         for topic, n in self.counts.items():
             lost = n - counts.get(topic, 0)
             if lost:
@@ -276,7 +278,7 @@ class BagWriter:
             raise BagError(f"{self.path}: {self.failure}; cannot cut the bag back ({err2.strerror})") from err
         del m.chunks[n_chunks:]
         m.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))  # (as rosbags makes one)
-        m.message_start_time, m.message_end_time, m.channel_stats = m_t0, m_t1, m_stats
+        m.message_start_time, m.message_end_time, m.channel_stats, m.data_crc = m_t0, m_t1, m_stats, data_crc
         w.counts, w.min_timestamp, w.max_timestamp = w_counts, w_t0, w_t1
         self._chunk_t0 = None
         unwritten = ", ".join(f"{t} {n}" for t, n in sorted(self.unwritten.items()))

@@ -20,6 +20,10 @@ Values are then checked against the schema by :func:`~wmm_control.params.coerce`
 ``--set``: an integer where a double is declared is refused ("write 50.0"), as the nodes refuse it. Every
 refusal is a :class:`~wmm_control.errors.ConfigError` of one line naming the file, the line, the section and
 the parameter where there is one.
+
+YAML other programs write (a bag's metadata.yaml and its ``custom_data`` entries) is read by the same bounds
+(:func:`read_data_yaml`, :func:`parse_data_yaml`: size, UTF-8, one document, nesting and entries, no anchors,
+aliases or tags) but typed as YAML types it, lists of mappings allowed.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from wmm_control.errors import ConfigError
 from wmm_control.params import SCHEMAS, ParamSpec, coerce
 
 __all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_ITEMS", "SECTIONS", "Param", "ParamsFile", "read_text", "read_yaml",
-           "read_params_file", "parse_value", "ros_scalar", "typed_section", "unknown_parameter", "params_files",
+           "read_params_file", "read_data_yaml", "parse_data_yaml", "parse_value", "ros_scalar", "typed_section", "unknown_parameter", "params_files",
            "preflight"]
 
 MAX_BYTES = 1_000_000  # a params file; the shipped ones are < 4 kB
@@ -224,6 +228,17 @@ _NOTHING = object()
 _KIND = {bool: "booleans", int: "integers", float: "doubles", str: "strings"}
 
 
+def _unsupported(ev: yaml.Event) -> str:
+    """Why a YAML event is refused: an alias, an anchor or a tag ('' when it is not)."""
+    if isinstance(ev, yaml.AliasEvent):
+        return f"alias *{_text(ev.anchor)}: anchors and aliases are not supported (nor by ROS 2)"
+    if getattr(ev, "anchor", None) is not None:
+        return f"anchor &{_text(ev.anchor)}: anchors and aliases are not supported (nor by ROS 2)"
+    if getattr(ev, "tag", None) is not None:
+        return f"tag {_text(ev.tag)}: tags are not supported (ROS 2 types a value by its text)"
+    return ""
+
+
 def _compose(text: str, name: str, *, numbered: bool = True) -> Any:
     """The one YAML document of ``text`` as _Map / _Seq / typed scalars (or _NOTHING), every rule above checked;
     messages start with ``name`` (and the line, when ``numbered``)."""
@@ -263,16 +278,13 @@ def _compose(text: str, name: str, *, numbered: bool = True) -> Any:
                 continue
             if isinstance(ev, (yaml.StreamStartEvent, yaml.StreamEndEvent, yaml.DocumentEndEvent)):
                 continue
-            if isinstance(ev, yaml.AliasEvent):
-                raise refuse(line, f"alias *{_text(ev.anchor)}: anchors and aliases are not supported (nor by ROS 2)")
-            if getattr(ev, "anchor", None) is not None:
-                raise refuse(line, f"anchor &{_text(ev.anchor)}: anchors and aliases are not supported (nor by ROS 2)")
+            why = _unsupported(ev)
+            if why:
+                raise refuse(line, why)
             if isinstance(ev, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
                 done = stack.pop()
                 attach(done.node, done.node.line)
                 continue
-            if getattr(ev, "tag", None) is not None:
-                raise refuse(line, f"tag {_text(ev.tag)}: tags are not supported (ROS 2 types a value by its text)")
             top = stack[-1] if stack else None
             in_key = top is not None and isinstance(top.node, _Map) and top.key is None
             if isinstance(ev, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
@@ -302,17 +314,68 @@ def _compose(text: str, name: str, *, numbered: bool = True) -> Any:
             if ev.value == "" and not quoted:
                 raise refuse(line, "no value (write [] for an empty list, \"\" for an empty string)")
             attach(ros_scalar(ev.value, quoted), line)
-    except yaml.MarkedYAMLError as err:  # where it stands: the parameter being read, if any
-        mark = err.problem_mark or err.context_mark
-        raise refuse(mark.line + 1 if mark is not None else None,
-                     f"malformed YAML ({_text(err.problem or err.context or 'syntax', 120)})") from err
-    except yaml.YAMLError as err:  # ReaderError: a character YAML does not allow
-        pos = getattr(err, "position", None)
-        raise refuse(text.count("\n", 0, pos) + 1 if isinstance(pos, int) else None,
-                     f"malformed YAML ({_text(getattr(err, 'reason', None) or err, 120)})") from err
+    except yaml.YAMLError as err:  # where it stands: the parameter being read, if any
+        raise refuse(*_malformed(err, text)) from err
     except UnicodeError as err:  # a command-line value that is not UTF-8 (surrogate escapes)
         raise ConfigError(f"{name}: not UTF-8") from err
     return root
+
+
+def _malformed(err: yaml.YAMLError, text: str) -> tuple[int | None, str]:
+    """(line, 'malformed YAML (…)') of a PyYAML error: its mark, or (ReaderError) the character's position."""
+    if isinstance(err, yaml.MarkedYAMLError):
+        mark = err.problem_mark or err.context_mark
+        return (mark.line + 1 if mark is not None else None,
+                f"malformed YAML ({_text(err.problem or err.context or 'syntax', 120)})")
+    pos = getattr(err, "position", None)  # ReaderError: a character YAML does not allow
+    return (text.count("\n", 0, pos) + 1 if isinstance(pos, int) else None,
+            f"malformed YAML ({_text(getattr(err, 'reason', None) or err, 120)})")
+
+
+# -- data files other programs write (a bag's metadata.yaml) --------------------------------------------------
+def _check_data(text: str, name: str) -> None:
+    """ConfigError unless ``text`` is one YAML document without anchors, aliases or tags, nested at most
+    :data:`MAX_DEPTH` deep, with at most :data:`MAX_ITEMS` entries per mapping or list (a streaming check: the
+    first alias of a "billion laughs" is refused before anything is built)."""
+    open_: list[list[int]] = []  # per open collection: [nodes so far, nodes allowed]
+    documents = 0
+    try:
+        for ev in yaml.parse(text, Loader=_PARSER):
+            line = ev.start_mark.line + 1 if ev.start_mark is not None else None
+            why = _unsupported(ev)
+            if isinstance(ev, yaml.DocumentStartEvent):
+                documents += 1
+                why = why or ("a second YAML document (---)" if documents > 1 else "")
+            elif isinstance(ev, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                open_.pop()
+            elif isinstance(ev, (yaml.ScalarEvent, yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                if open_:
+                    open_[-1][0] += 1
+                    if open_[-1][0] > open_[-1][1]:
+                        why = why or f"more than {MAX_ITEMS} entries in one mapping or list"
+                if not isinstance(ev, yaml.ScalarEvent):
+                    open_.append([0, 2 * MAX_ITEMS if isinstance(ev, yaml.MappingStartEvent) else MAX_ITEMS])
+                    if len(open_) > MAX_DEPTH:
+                        why = why or f"nested deeper than {MAX_DEPTH} levels"
+            if why:
+                raise ConfigError(f"{name}:{line}: {why}" if line else f"{name}: {why}")
+    except yaml.YAMLError as err:
+        line, why = _malformed(err, text)
+        raise ConfigError(f"{name}:{line}: {why}" if line else f"{name}: {why}") from err
+
+
+def parse_data_yaml(text: str, name: str) -> Any:
+    """YAML that another program wrote (a bag's ``custom_data`` entry), bounded as a params file is
+    (:func:`_check_data`), then typed as YAML types it (``yaml.safe_load``; lists of mappings allowed); None when
+    empty. A refusal is a one-line ConfigError starting with ``name``."""
+    _check_data(text, name)
+    return yaml.load(text, Loader=_PARSER)  # (nothing left to expand: no alias, no tag)
+
+
+def read_data_yaml(path: str | Path, *, limit: int = MAX_BYTES) -> Any:
+    """A YAML data file (a bag's metadata.yaml): :func:`read_text`'s checks (regular file, ``limit`` bytes,
+    UTF-8), then :func:`parse_data_yaml`'s."""
+    return parse_data_yaml(read_text(path, limit=limit), _text(path, 200))
 
 
 # -- params files ---------------------------------------------------------------------------------------------

@@ -29,8 +29,11 @@ from rosbags.rosbag2.errors import ReaderError
 
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.flow import ACK_TIMEOUT_S, AckGate
+from wmm_control.bag.integrity import repair_hint
+from wmm_control.bag.reader import open_bag
 from wmm_control.bag.ros import message_class, qos_to_rclpy
 from wmm_control.bag.recorded_topics import DEFAULT_TOPICS
+from wmm_control.errors import one_line
 from wmm_control.protocol import START_SETTLE_S
 from wmm_control.topics import CLOCK_ABS
 from wmm_control.wire.clock import ClockWriter
@@ -119,11 +122,12 @@ class Player:
         if not rate > 0:
             raise BagError(f"--rate: expected > 0, got {rate}")
         self.node, self.path, self.rate, self.clock = node, Path(bag), float(rate), clock
+        open_bag(self.path)  # metadata.yaml read bounded, the MCAP CRCs checked: nothing published from a bad bag
         try:
             self._reader = Reader(self.path)
             self._reader.open()
         except (ReaderError, FileNotFoundError, OSError) as err:
-            raise BagError(f"{bag}: cannot open the bag ({err})") from err
+            raise BagError(f"{bag}: cannot open the bag ({one_line(err)}): try {repair_hint(self.path)}") from err
         conns = self._reader.connections
         known = {c.topic for c in conns}
         if topics:

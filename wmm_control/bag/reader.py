@@ -47,9 +47,11 @@ from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 
 from wmm_control.bag.errors import BagError
+from wmm_control.bag.integrity import repair_hint, verify_bag
 from wmm_control.bag.timeseries import Streams, build_timeseries
 from wmm_control.bag.writer import jazzy_typestore
-from wmm_control.errors import WmmError, one_line
+from wmm_control.config_loader import parse_data_yaml, read_data_yaml
+from wmm_control.errors import ConfigError, WmmError, one_line
 from wmm_control.params import SCHEMAS
 from wmm_control.protocol import Reason
 from wmm_control.scenario import Scenario, flatten, load_scenario, nest
@@ -64,7 +66,7 @@ try:  # the zstd module rosbags decompresses MCAP chunks with
 except ImportError:  # Python < 3.14
     from backports import zstd
 
-__all__ = ["BagRun", "read_bag", "read_metadata", "scenario_from_custom", "EXTRA_METRICS_STATUS"]
+__all__ = ["BagRun", "read_bag", "read_metadata", "open_bag", "scenario_from_custom", "EXTRA_METRICS_STATUS"]
 
 EXTRA_METRICS_STATUS = "wmm_sim: extra_metrics"  # DiagnosticStatus name carrying plant.extra_metrics()
 # what decoding a damaged bag raises (rosbags, the file system, zstd / lz4 chunks, the CDR decoders)
@@ -104,23 +106,30 @@ class BagRun:
 
 
 def read_metadata(path: str | Path) -> dict:
-    """The bag's metadata.yaml (rosbag2_bagfile_information), or BagError."""
+    """The bag's metadata.yaml (rosbag2_bagfile_information), read as params files are (bounded: size, UTF-8,
+    nesting, entries, no anchors, aliases or tags; :func:`~wmm_control.config_loader.read_data_yaml`), or a
+    one-line BagError."""
     meta = Path(path) / "metadata.yaml"
+    if not meta.exists():
+        raise BagError(f"{path}: not a rosbag2 bag (cannot read {meta.name}: no such file)")
     try:
-        doc = yaml.safe_load(meta.read_text())
-        return doc["rosbag2_bagfile_information"]
-    except OSError as err:
-        raise BagError(f"{path}: not a rosbag2 bag (cannot read {meta.name}: {err.strerror})") from err
-    except (yaml.YAMLError, KeyError, TypeError) as err:
-        raise BagError(f"{meta}: malformed rosbag2 metadata ({_yaml_problem(err)})") from err
+        info = read_data_yaml(meta)["rosbag2_bagfile_information"]
+        if not isinstance(info, dict):
+            raise TypeError("not a mapping")
+        return info
+    except ConfigError as err:
+        raise BagError(f"malformed rosbag2 metadata: {err}") from err
+    except (KeyError, TypeError) as err:
+        raise BagError(f"{meta}: malformed rosbag2 metadata (no rosbag2_bagfile_information mapping)") from err
 
 
-def _yaml_problem(err: Exception) -> str:
-    """A YAML error in one line: its problem and where (PyYAML's own message spans several lines)."""
-    mark = getattr(err, "problem_mark", None)
-    if isinstance(err, yaml.YAMLError) and mark is not None:
-        return f"{getattr(err, 'problem', None) or 'not YAML'} at line {mark.line + 1}, column {mark.column + 1}"
-    return one_line(err)
+def open_bag(path: str | Path) -> dict:
+    """A bag's metadata (:func:`read_metadata`) once its MCAP files pass their checks
+    (:func:`~wmm_control.bag.integrity.verify_bag`: IntegrityError for a damaged file, BagError for one cut
+    off): what every bag-reading tool calls before it reads a message."""
+    meta = read_metadata(path)
+    verify_bag(path, meta)
+    return meta
 
 
 def scenario_from_custom(custom: dict[str, str], path: Path, overrides: list[str] = ()) -> Scenario | None:
@@ -130,9 +139,9 @@ def scenario_from_custom(custom: dict[str, str], path: Path, overrides: list[str
     known = {}
     for key in ("wmm.scenario_file", "wmm.params"):
         try:
-            doc = yaml.safe_load(custom.get(key) or "") or {}
-        except yaml.YAMLError as err:
-            raise BagError(f"{path}: custom_data[{key!r}] holds malformed parameters ({_yaml_problem(err)})") from err
+            doc = parse_data_yaml(custom.get(key) or "", f"{path}: custom_data[{key!r}]") or {}
+        except ConfigError as err:
+            raise BagError(f"malformed parameters: {err}") from err
         for node, section in (doc.items() if isinstance(doc, dict) else ()):
             node = str(node).split("/")[-1]  # wmm_sim, /wmm_sim, /robot1/wmm_sim, /**/wmm_sim
             if node not in SCHEMAS or not isinstance(section, dict):
@@ -185,7 +194,7 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
         and none are given, or holds nothing to analyse (no state, no law tick).
     """
     path = Path(path)
-    meta = read_metadata(path)
+    meta = open_bag(path)
     custom = {str(k): str(v) for k, v in (meta.get("custom_data") or {}).items()}
     ns = str((meta.get("custom_data") or {}).get("wmm.namespace") or "")
     counts = {in_root_namespace(t["topic_metadata"]["name"], ns): int(t["message_count"])
@@ -209,7 +218,8 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
     except BagError:
         raise
     except _READ_ERRORS as err:
-        raise BagError(f"{path}: cannot read the bag ({type(err).__name__}: {err})") from err
+        raise BagError(f"{path}: cannot read the bag ({type(err).__name__}: {one_line(err)}): try "
+                       f"{repair_hint(path)}") from err
     build_timeseries(run, streams)
     return run
 

@@ -3,161 +3,31 @@
 What ``ros2 bag reindex`` is to rosbag2, for the MCAP files the recorder writes. The recorder closes a chunk at
 least every 0.25 s of bag time (and every 0.5 s of wall time) and flushes it to disk
 (:mod:`wmm_control.bag.writer`), so a cut-off MCAP is a header and a run of complete chunks, then at most
-one partial record. :func:`scan_mcap` reads the records in file order and stops at the first that is
-truncated or corrupt; :func:`repair` writes every message it recovered into a new MCAP with an index, and a
-metadata.yaml whose ``custom_data`` is what the recorder had stored on the way (``wmm_custom_data.yaml``:
-the scenario, the parameters) plus ``wmm.repaired`` saying what was done. The new files replace the old
-ones only once the new bag has been read back whole.
+one partial record. :func:`~wmm_control.bag.mcap_scan.scan_mcap` reads the records in file order, leaves out
+each chunk that fails its CRC, size or decompression (a damaged chunk: its messages are lost, every other chunk's
+kept) and stops at the first record that is cut off; :func:`repair` writes every message it recovered into a new
+MCAP with an index, and a metadata.yaml whose ``custom_data`` is what the recorder had stored on the way
+(``wmm_custom_data.yaml``: the scenario, the parameters) plus ``wmm.repaired`` saying what was done, and, for
+damaged chunks, their messages added to ``wmm.lost`` (so `wmm analyze` calls the bag incomplete). The new files
+replace the old ones only once the new bag has been read back whole; a damaged original is kept aside.
 """
 
 from __future__ import annotations
 
+import json
 import shutil
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from zlib import crc32
 
-import yaml
 from rosbags.rosbag2.metadata import parse_qos
 
 from wmm_control.bag.errors import BagError
+from wmm_control.bag.integrity import scan_problem
+from wmm_control.bag.mcap_scan import MCAP_MAGIC, McapScan, scan_mcap
+from wmm_control.config_loader import read_data_yaml
+from wmm_control.errors import ConfigError
 
 __all__ = ["McapScan", "RepairReport", "scan_mcap", "needs_repair", "repair", "MCAP_MAGIC"]
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
-
-
-@dataclass
-class McapScan:
-    """What the records of an MCAP file (possibly cut off) hold."""
-
-    schemas: dict[int, tuple[str, str, bytes]] = field(default_factory=dict)  # id → (name, encoding, data)
-    # id → (schema id, topic, message encoding, metadata)
-    channels: dict[int, tuple[int, str, str, dict[str, str]]] = field(default_factory=dict)
-    messages: list[tuple[int, int, bytes]] = field(default_factory=list)  # (channel id, log time, data)
-    complete: bool = False  # a footer was reached
-    good_bytes: int = 0  # where the last whole record ended
-    size: int = 0
-    stop_reason: str = ""
-
-
-class _Cut(Exception):
-    """The data ends inside a record, or a record is corrupt."""
-
-
-def _u(fmt: str, buf: memoryview, pos: int) -> tuple:
-    try:
-        return struct.unpack_from(fmt, buf, pos)
-    except struct.error as err:
-        raise _Cut("truncated record") from err
-
-
-def _string(buf: memoryview, pos: int) -> tuple[str, int]:
-    (n,) = _u("<I", buf, pos)
-    if pos + 4 + n > len(buf):
-        raise _Cut("truncated string")
-    return bytes(buf[pos + 4:pos + 4 + n]).decode("utf-8", "replace"), pos + 4 + n
-
-
-def _records(buf: memoryview, pos: int, end: int):
-    """(op, body) of each record in buf[pos:end]; _Cut at a truncated one."""
-    while pos < end:
-        if pos + 9 > end:
-            raise _Cut(f"truncated record header at byte {pos}")
-        op = buf[pos]
-        (n,) = struct.unpack_from("<Q", buf, pos + 1)
-        if pos + 9 + n > end:
-            raise _Cut(f"record of {n} bytes cut off at byte {pos}")
-        yield op, buf[pos + 9:pos + 9 + n], pos + 9 + n
-        pos += 9 + n
-
-
-def _chunk_records(body: memoryview) -> memoryview:
-    """The decompressed records of a chunk (CRC checked when present)."""
-    _t0, _t1, size, crc = _u("<QQQI", body, 0)
-    compression, pos = _string(body, 28)
-    (n,) = _u("<Q", body, pos)
-    data = bytes(body[pos + 8:pos + 8 + n])
-    if len(data) != n:
-        raise _Cut("truncated chunk")
-    try:
-        if compression == "zstd":
-            from rosbags.rosbag2.storage_mcap import zstd
-
-            data = zstd.decompress(data)
-        elif compression == "lz4":
-            from lz4.frame import decompress
-
-            data = decompress(data)
-        elif compression:
-            raise _Cut(f"chunk compression {compression!r} unknown")
-    except _Cut:
-        raise
-    except Exception as err:  # noqa: BLE001 - any decompressor error: a corrupt chunk
-        raise _Cut(f"corrupt chunk ({err})") from err
-    if len(data) != size or (crc and crc32(data) != crc):
-        raise _Cut("chunk checksum or size mismatch")
-    return memoryview(data)
-
-
-def _take(scan: McapScan, op: int, body: memoryview) -> None:
-    if op == _OP_SCHEMA:
-        (sid,) = _u("<H", body, 0)
-        name, pos = _string(body, 2)
-        encoding, pos = _string(body, pos)
-        (n,) = _u("<I", body, pos)
-        scan.schemas[sid] = (name, encoding, bytes(body[pos + 4:pos + 4 + n]))
-    elif op == _OP_CHANNEL:
-        cid, sid = _u("<HH", body, 0)
-        topic, pos = _string(body, 4)
-        encoding, pos = _string(body, pos)
-        (n,) = _u("<I", body, pos)
-        meta, mpos, mend = {}, pos + 4, pos + 4 + n
-        while mpos < mend:
-            key, mpos = _string(body, mpos)
-            meta[key], mpos = _string(body, mpos)
-        scan.channels[cid] = (sid, topic, encoding, meta)
-    elif op == _OP_MESSAGE:
-        cid, _seq, log_time, _pub = _u("<HIQQ", body, 0)
-        scan.messages.append((cid, log_time, bytes(body[22:])))
-
-
-def scan_mcap(path: str | Path) -> McapScan:
-    """Every schema, channel and message in the whole records of an MCAP file, in file order."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as err:
-        raise BagError(f"{path}: cannot read ({err.strerror})") from err
-    scan = McapScan(size=len(raw))
-    if raw[:8] != MCAP_MAGIC:
-        raise BagError(f"{path}: not an MCAP file")
-    buf = memoryview(raw)
-    pos = 8
-    scan.good_bytes = pos
-    try:
-        for op, body, end in _records(buf, pos, len(buf)):
-            if op == _OP_CHUNK:
-                inner = _chunk_records(body)
-                kept = len(scan.messages)
-                try:
-                    for iop, ibody, _ in _records(inner, 0, len(inner)):
-                        _take(scan, iop, ibody)
-                except _Cut:
-                    del scan.messages[kept:]
-                    raise
-            elif op == _OP_FOOTER:
-                scan.complete = True
-                scan.good_bytes = end
-                break
-            else:
-                _take(scan, op, body)
-            scan.good_bytes = end
-    except _Cut as cut:
-        scan.stop_reason = str(cut)
-    return scan
 
 
 @dataclass
@@ -171,15 +41,27 @@ class RepairReport:
     t_last_s: float = 0.0
     discarded_bytes: int = 0
     reason: str = ""
+    lost: dict[str, int] = field(default_factory=dict)  # messages of damaged chunks left out, per topic
+    damage: str = ""  # the damaged chunks (offset, topics, counts) or records, '' when none
+    kept_as: Path | None = None  # where the original MCAP was kept
+    incomplete: bool = False  # messages were lost with damaged data (not only a cut-off tail)
 
     def line(self) -> str:
         """One line for the CLI."""
         if not self.repaired:
             return f"{self.bag}: {self.reason}"
         n = sum(self.messages.values())
-        return (f"{self.bag}: repaired: {n} messages on {len(self.messages)} topics, bag time "
-                f"{self.t_first_s:.3f}–{self.t_last_s:.3f} s; {self.discarded_bytes} bytes of a cut-off tail "
-                f"discarded ({self.reason or 'none'})")
+        out = (f"{self.bag}: repaired: {n} messages on {len(self.messages)} topics, bag time "
+               f"{self.t_first_s:.3f}–{self.t_last_s:.3f} s; {self.discarded_bytes} bytes of a cut-off tail "
+               f"discarded ({self.reason or 'none'})")
+        if self.incomplete:
+            lost = ", ".join(f"{t} {k}" for t, k in sorted(self.lost.items())) or "not counted"
+            out += f"; INCOMPLETE: messages lost with the damaged data (lost: {lost}): {self.damage}"
+        elif self.damage:
+            out += f"; the index rebuilt from the data section ({self.damage}), every chunk intact"
+        if self.kept_as is not None:
+            out += f"; the original kept as {self.kept_as.name}"
+        return out
 
 
 def _mcap_file(bag: Path) -> Path:
@@ -192,72 +74,111 @@ def _mcap_file(bag: Path) -> Path:
 
 
 def needs_repair(bag: str | Path) -> bool:
-    """True for a bag folder whose metadata.yaml is missing or whose MCAP has no footer."""
+    """True for a bag folder whose metadata.yaml is missing or whose MCAP is cut off or fails a CRC
+    (:mod:`wmm_control.bag.mcap_scan`)."""
     bag = Path(bag)
     mcap = _mcap_file(bag)
     if not (bag / "metadata.yaml").is_file():
         return True
-    with open(mcap, "rb") as f:
-        f.seek(0, 2)
-        if f.tell() < 16:
-            return True
-        f.seek(-8, 2)
-        return f.read(8) != MCAP_MAGIC
+    scan = scan_mcap(mcap, messages=False)
+    return not scan.complete or bool(scan_problem(scan))
 
 
 def _custom_data(bag: Path) -> dict[str, str]:
+    """custom_data of metadata.yaml, then of the writer's wmm_custom_data.yaml (each read bounded, as params files
+    are: a malformed one is a BagError; a missing one is skipped)."""
     from wmm_control.bag.writer import CUSTOM_DATA_FILE
 
     custom: dict[str, str] = {}
     meta = bag / "metadata.yaml"
     for src in (meta, bag / CUSTOM_DATA_FILE):
-        try:
-            doc = yaml.safe_load(src.read_text()) or {}
-        except (OSError, yaml.YAMLError):
+        if not src.exists():
             continue
-        if src == meta:
-            doc = (doc.get("rosbag2_bagfile_information") or {}).get("custom_data") or {}
+        try:
+            doc = read_data_yaml(src) or {}
+        except ConfigError as err:
+            raise BagError(f"cannot repair: {err}") from err
+        if src == meta and isinstance(doc, dict):
+            info = doc.get("rosbag2_bagfile_information")
+            doc = (info.get("custom_data") if isinstance(info, dict) else None) or {}
         if isinstance(doc, dict):
             custom.update({str(k): str(v) for k, v in doc.items()})
     return custom
 
 
+def _lost_with(custom: dict[str, str], lost: dict[str, int]) -> dict[str, str]:
+    """custom_data whose ``wmm.lost`` (the run's messages the bag lacks, :mod:`wmm_control.bag.recording`)
+    also counts the messages of the damaged chunks: `wmm analyze` then calls the repaired bag incomplete."""
+    if not lost:
+        return custom
+    try:
+        before = json.loads(custom.get("wmm.lost") or "{}")
+    except ValueError:
+        before = {}
+    before = before if isinstance(before, dict) else {}
+    merged = {str(t): int(n) for t, n in before.items() if isinstance(n, int) and not isinstance(n, bool)}
+    for topic, n in lost.items():
+        merged[topic] = merged.get(topic, 0) + n
+    return {**custom, "wmm.lost": json.dumps(merged, sort_keys=True)}
+
+
+def _rewrite(scan: McapScan, out: Path) -> tuple[object, dict[str, int], int | None, int | None]:
+    """Every message of ``scan`` into a new bag at ``out`` (a BagWriter, left open for the custom_data)."""
+    from wmm_control.bag.writer import BagWriter
+
+    writer = BagWriter(out, min_free_mb=0.0)
+    conns, counts = {}, {}
+    for cid, (sid, topic, _enc, meta) in sorted(scan.channels.items()):
+        msgtype = scan.schemas.get(sid, ("?",))[0]
+        try:
+            qos = parse_qos(meta.get("offered_qos_profiles", ""))
+        except Exception:  # noqa: BLE001 - unreadable QoS: the bag still plays with the defaults
+            qos = []
+        conns[cid] = writer.add_topic(topic, msgtype, offered_qos=qos)
+    t0, t1 = None, None
+    for cid, t, data in scan.messages:
+        conn = conns.get(cid)
+        if conn is None:
+            continue  # a message whose channel record was lost with the tail
+        writer.write(conn, t, data)
+        counts[conn.topic] = counts.get(conn.topic, 0) + 1
+        t0 = t if t0 is None else min(t0, t)
+        t1 = t if t1 is None else max(t1, t)
+    return writer, counts, t0, t1
+
+
 def repair(bag: str | Path, *, keep_original: bool = False) -> RepairReport:
-    """Rebuild ``bag``'s MCAP index and metadata.yaml from its whole records (module docstring)."""
+    """Rebuild ``bag``'s MCAP index and metadata.yaml from its whole records (module docstring). The original MCAP
+    is kept as ``<name>.mcap.truncated`` with ``keep_original``, and always as ``<name>.mcap.damaged`` when it
+    failed a CRC (what was lost is then in the report, and in custom_data ``wmm.lost``)."""
     from rosbags.rosbag2 import Reader
 
-    from wmm_control.bag.writer import CUSTOM_DATA_FILE, RESERVE_FILE, BagWriter
+    from wmm_control.bag.writer import CUSTOM_DATA_FILE, RESERVE_FILE
 
     bag = Path(bag)
     mcap = _mcap_file(bag)
+    custom = _custom_data(bag)
     if not needs_repair(bag):
-        return RepairReport(bag, False, {}, reason="complete (an indexed MCAP and metadata.yaml): nothing to repair")
+        return RepairReport(bag, False, {}, reason="complete (an indexed MCAP and metadata.yaml, every CRC "
+                                                   "checked): nothing to repair")
     scan = scan_mcap(mcap)
+    damage = scan_problem(scan) if scan.end_magic or scan.damaged else ""
+    lost: dict[str, int] = {}
+    for chunk in scan.damaged:
+        for topic, n in scan.topics(chunk.counts).items():
+            lost[topic] = lost.get(topic, 0) + n
     tmp_root = bag.parent / f".{bag.name}.repair"
     shutil.rmtree(tmp_root, ignore_errors=True)
     tmp_root.mkdir()
     try:
-        writer = BagWriter(tmp_root / bag.name, min_free_mb=0.0)
-        conns, counts = {}, {}
-        for cid, (sid, topic, _enc, meta) in sorted(scan.channels.items()):
-            msgtype = scan.schemas.get(sid, ("?",))[0]
-            try:
-                qos = parse_qos(meta.get("offered_qos_profiles", ""))
-            except Exception:  # noqa: BLE001 - unreadable QoS: the bag still plays with the defaults
-                qos = []
-            conns[cid] = writer.add_topic(topic, msgtype, offered_qos=qos)
-        t0, t1 = None, None
-        for cid, t, data in scan.messages:
-            conn = conns.get(cid)
-            if conn is None:
-                continue  # a message whose channel record was lost with the tail
-            writer.write(conn, t, data)
-            counts[conn.topic] = counts.get(conn.topic, 0) + 1
-            t0 = t if t0 is None else min(t0, t)
-            t1 = t if t1 is None else max(t1, t)
+        writer, counts, t0, t1 = _rewrite(scan, tmp_root / bag.name)
+        kept = mcap.with_name(mcap.name + (".damaged" if damage else ".truncated")) if damage or keep_original \
+            else None
         report = RepairReport(bag, True, counts, (t0 or 0) * 1e-9, (t1 or 0) * 1e-9,
-                              scan.size - scan.good_bytes, scan.stop_reason)
-        for key, value in _custom_data(bag).items():
+                              0 if scan.complete else scan.size - scan.good_bytes,
+                              scan.stop_reason, lost, damage, kept,
+                              incomplete=bool(scan.damaged) or (scan.end_magic and not scan.complete))
+        for key, value in _lost_with(custom, lost).items():
             writer.set_custom_data(key, value)
         writer.set_custom_data("wmm.repaired", report.line())
         writer.close()
@@ -266,8 +187,8 @@ def repair(bag: str | Path, *, keep_original: bool = False) -> RepairReport:
                 raise BagError(f"{bag}: the repaired bag reads back {reader.message_count} of "
                                f"{sum(counts.values())} messages: the original is left as it was")
         new = tmp_root / bag.name
-        if keep_original:
-            mcap.rename(mcap.with_name(mcap.name + ".truncated"))
+        if kept is not None:
+            mcap.rename(kept)
         else:
             mcap.unlink()
         (new / f"{bag.name}.mcap").replace(bag / f"{bag.name}.mcap")  # the name metadata.yaml gives

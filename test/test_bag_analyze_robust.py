@@ -239,7 +239,7 @@ def _bad_metadata(bag: Path) -> None:
     (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [not, a, mapping\n")
 
 
-@pytest.mark.parametrize("damage, says", [(_truncate_mcap, "cannot read the bag"),
+@pytest.mark.parametrize("damage, says", [(_truncate_mcap, "wmm bag repair"),
                                           (_bad_metadata, "malformed rosbag2 metadata")])
 def test_a_damaged_bag_is_one_line_exit_2(tmp_path, capsys, damage, says):
     """A bag whose file was cut in half, or whose metadata.yaml is not YAML: one line, exit 2, no output."""

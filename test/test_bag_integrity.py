@@ -238,8 +238,8 @@ def test_repair_keeps_every_message_of_the_intact_chunks(bag, capsys):
         per_chunk = []
         for c in summary.chunk_indexes:
             n: dict[str, int] = {}
-            for _, channel, message in reader.iter_messages(start_time=c.message_start_time,
-                                                            end_time=c.message_end_time + 1):
+            for _, channel, _ in reader.iter_messages(starting_at=c.message_start_time,
+                                                      ending_at=c.message_end_time):
                 n[channel.topic] = n.get(channel.topic, 0) + 1
             per_chunk.append(n)
     at, length = chunks[2]

@@ -2,8 +2,8 @@
 bounded reading of metadata.yaml, and `wmm bag repair` of a bag with a damaged chunk.
 
 The bag is a real one of the repo's BagWriter (test/bag_fake_stack.py BagScript): a complete lockstep run of
-1 s (5 topics, 1000 steps, 5001 messages; five chunks: four of 0.25 s, then the last /clock). Every tool is called through
-``wmm_control.cli.main`` in this process (exit code, stderr)."""
+1 s (5 topics, 1000 steps, 5001 messages; five chunks: four of 0.25 s, then the last /clock). Every tool is
+called through ``wmm_control.cli.main`` in this process (exit code, stderr)."""
 
 import random
 import struct

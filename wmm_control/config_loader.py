@@ -43,8 +43,8 @@ from wmm_control.errors import ConfigError
 from wmm_control.params import SCHEMAS, ParamSpec, coerce
 
 __all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_ITEMS", "SECTIONS", "Param", "ParamsFile", "read_text", "read_yaml",
-           "read_params_file", "read_data_yaml", "parse_data_yaml", "parse_value", "ros_scalar", "typed_section", "unknown_parameter", "params_files",
-           "preflight"]
+           "read_params_file", "read_data_yaml", "parse_data_yaml", "parse_value", "ros_scalar", "typed_section",
+           "unknown_parameter", "params_files", "preflight"]
 
 MAX_BYTES = 1_000_000  # a params file; the shipped ones are < 4 kB
 MAX_DEPTH = 16  # mappings and lists inside each other; the schema needs 5 (file, section, ros__parameters, gains, kp)

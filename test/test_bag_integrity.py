@@ -271,3 +271,35 @@ def test_a_flipped_record_length_is_never_read_as_complete(bag, tmp_path, capsys
     assert code == 4 and "wmm bag repair" in err, err
     code, out = wmm(["bag", "repair", str(bag)]), capsys.readouterr().out
     assert code == 1 and "INCOMPLETE" in out, out
+
+
+def test_a_bag_cut_back_after_a_write_error_keeps_valid_crcs(pristine, tmp_path, monkeypatch):
+    """A write error at the third chunk's flush: the writer cuts the file back to the second chunk and closes it;
+    its data-section CRC is that of the bytes kept (the running CRC restored with the rest of the state)."""
+    import errno
+
+    import wmm_control.bag.writer as writer_module
+    from wmm_control.bag.errors import BagError
+
+    with open(mcap_of(pristine), "rb") as stream:
+        msgs = [(ch.topic, m.log_time, m.data) for _, ch, m in make_reader(stream).iter_messages()]
+    real, calls = writer_module.os.fdatasync, []
+
+    def fdatasync(fd):
+        calls.append(fd)
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(fd)
+
+    monkeypatch.setattr(writer_module.os, "fdatasync", fdatasync)
+    writer = BagWriter(tmp_path / "bag")
+    conns = {t: writer.add_topic(t, STACK_TOPICS[t].msgtype, offered_qos=[STACK_TOPICS[t].qos]) for t in TOPICS}
+    with pytest.raises(BagError, match="closed with what it holds"):
+        for topic, t_ns, data in msgs:
+            writer.write(conns[topic], t_ns, data)
+    f = mcap_of(tmp_path / "bag")
+    recs = records(f)
+    assert sum(isinstance(r, Chunk) for r in recs) == 2
+    with open(f, "rb") as stream:
+        assert sum(1 for _ in StreamReader(stream, validate_crcs=True).records) > 2000
+    assert sum(mcap_count(f).values()) == 2500

@@ -17,6 +17,8 @@ from bag_fake_stack import BagScript, values
 from mcap.reader import make_reader
 from mcap.records import Chunk, DataEnd, Footer
 from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.rosbag2 import Reader
 
 from wmm_control.bag.recorded_topics import STACK_TOPICS
 from wmm_control.bag.writer import BagWriter
@@ -122,6 +124,11 @@ def test_the_writer_computes_every_crc_and_mcap_validates_them(pristine):
     raw = f.read_bytes()
     end = len(raw) - 8 - 4
     assert zlib.crc32(raw[footer.summary_start:end]) == footer.summary_crc
+    with open(f, "rb") as stream:  # mcap-ros2-support decodes every message (its own CDR decoder)
+        decoded = make_reader(stream, decoder_factories=[DecoderFactory()], validate_crcs=True)
+        assert sum(1 for _ in decoded.iter_decoded_messages()) == STEPS * len(TOPICS) + 1
+    with Reader(pristine) as reader:  # and rosbags reads the rosbag2 bag (metadata.yaml, counts)
+        assert reader.message_count == STEPS * len(TOPICS) + 1
 
 
 def test_the_writer_is_deterministic(pristine, tmp_path):

@@ -16,6 +16,8 @@ not replace them); messages are kept only when asked (`wmm bag repair`), not for
 
 from __future__ import annotations
 
+import mmap
+import os
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -212,14 +214,15 @@ def scan_mcap(path: str | Path, *, messages: bool = True) -> McapScan:
     """Every schema, channel (and, with ``messages``, message) of an MCAP file's whole records, in file order."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        with open(path, "rb") as f:  # mapped, not read: a check of a large bag holds one chunk at a time
+            raw = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if os.fstat(f.fileno()).st_size else b""
     except OSError as err:
         raise BagError(f"{path}: cannot read ({err.strerror})") from err
     scan = McapScan(size=len(raw))
     if raw[:8] != MCAP_MAGIC:
         raise BagError(f"{path}: not an MCAP file")
     scan.end_magic = len(raw) >= 16 and raw[-8:] == MCAP_MAGIC
-    buf = memoryview(raw)
+    buf = memoryview(raw)  # (the mapping is unmapped once the scan's views are gone)
     scan.good_bytes = 8
     last: DamagedChunk | None = None  # the damaged chunk whose message indexes follow
     try:

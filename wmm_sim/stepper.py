@@ -144,6 +144,7 @@ class SimStepper:
         self.array_watch = TakeoverWatch("commands", jumps=False)
         self.rejected, self.events = Counters(), Counters()  # refused commands by reason; events
         self.commands_accepted = 0  # commands taken (both streams; a realtime run's keep the newest)
+        self._run_base = (0, {}, 0)  # (accepted, rejected, partner changes) at the last ~/reset: run_counts()
         self.stats = LoopStats("step")
         self.js_seq = 0  # states published = the sequence number of the last joint_states message
         self.clock_seq = 0  # sim times published (/clock messages)
@@ -402,6 +403,13 @@ class SimStepper:
         self.events.add("partner_changes")
         self.log.error(watch.line)
 
+    def run_counts(self) -> tuple[int, dict[str, int], int]:
+        """(commands accepted, refused by reason, partner changes) of this run: since the start or the last
+        ``~/reset`` (a reset starts a new run, and a bag of its own: docs/ros_interface.md "One run per bag")."""
+        accepted, rejected, changes = self._run_base
+        refused = {r: n - rejected.get(r, 0) for r, n in self.rejected.items() if n - rejected.get(r, 0)}
+        return self.commands_accepted - accepted, refused, self.partner_changes - changes
+
     @property
     def partner_changes(self) -> int:
         """Takeovers found on both command streams (:mod:`wmm_sim.takeover`)."""
@@ -537,6 +545,7 @@ class SimStepper:
         self.stats.restart()
         self.jcmd_watch.reset()
         self.array_watch.reset()
+        self._run_base = (self.commands_accepted, dict(self.rejected), self.partner_changes)
         self.events.add("resets")
         if self.started:
             self.publish_state()

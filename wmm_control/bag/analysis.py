@@ -86,16 +86,53 @@ def _scenario(config: str | None, name: str | None, overrides: list[str]) -> Sce
     raise BagError(f"the scenario {name!r} is not in config/: give it with --config FILE")
 
 
+def _ended_early(br) -> bool:
+    """Whether the bag's run ended with a ~/reset or a restart of the sim (wmm.run_end): not a whole run, even
+    when it has no duration to reach."""
+    return _json_dict(br.custom.get("wmm.run_end")).get("reason") in _RUN_ENDS
+
+
 def _incomplete(br) -> str:
     """Why a bag's run is incomplete, in one line (with the sim's end-of-run announcement when the bag has it)."""
-    why = (f"incomplete run: the sim reached {br.loop['sim_time_s']:.3f} s of the scenario's "
-           f"{br.loop['scenario_duration_s']:g} s")
+    duration = br.loop["scenario_duration_s"]
+    why = (f"incomplete run: the sim reached {br.loop['sim_time_s']:.3f} s of the scenario's {duration:g} s"
+           if duration > 0 else f"incomplete run: the sim reached {br.loop['sim_time_s']:.3f} s")
     try:
         end = json.loads(br.custom.get("wmm.end_of_run") or "null")
     except ValueError:
         end = None
     reason = end.get("reason") if isinstance(end, dict) else None
+    run_end = _json_dict(br.custom.get("wmm.run_end"))
+    if run_end.get("reason") in _RUN_ENDS:  # one run per bag: what ended this one
+        nxt = run_end.get("next")
+        return why + (f" (it ended with {_RUN_ENDS[run_end['reason']]}"
+                      + (f"; the next run is in the bag {nxt}" if isinstance(nxt, str) else "") + ")")
     return why + (f" (the sim announced the end of the run: {reason})" if reason else " (locked out, or stopped early)")
+
+
+_RUN_ENDS = {"reset": "a ~/reset", "restart": "a restart of the sim (a new /clock writer)"}
+
+
+def _json_dict(text) -> dict:
+    try:
+        value = json.loads(text or "null")
+    except (TypeError, ValueError):
+        return {}
+    return value if isinstance(value, dict) else {}
+
+
+def _run_notes(br) -> list[str]:
+    """Where this bag's run stands among its recording's bags (wmm.run_start / wmm.run_end), as notes."""
+    start = _json_dict(br.custom.get("wmm.run_start"))
+    notes = []
+    if start.get("reason") in _RUN_ENDS and isinstance(start.get("previous"), str):
+        notes.append(f"run {start.get('run', '?')} of its recording: it began after {_RUN_ENDS[start['reason']]}; "
+                     f"the run before it is in the bag {start['previous']}")
+    late = _json_dict(br.custom.get("wmm.previous_run_messages"))
+    if late:
+        notes.append(f"{sum(v for v in late.values() if isinstance(v, int))} messages of the run before came after "
+                     "its end and were left out of this bag")
+    return notes
 
 
 def _holds_bag_files(path: Path) -> bool:
@@ -123,9 +160,9 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
         given = load_scenario(config, list(overrides)) if config else None
         br = read_bag(path, scenario=given, overrides=list(overrides))
         scn = br.scenario  # the recorded parameters, else the given scenario; --set on top
-        notes = list(br.notes)
+        notes = list(br.notes) + _run_notes(br)
         rec = recording_report(br.custom)  # the recorder's accounting and the rate held: the same numbers as its log
-        problems = [p for p in (None if br.complete else _incomplete(br), rec.problem) if p]
+        problems = [p for p in (_incomplete(br) if not br.complete or _ended_early(br) else None, rec.problem) if p]
         metrics = json_native({**bag_metrics(br, scn), **rec.metrics})
         return Run(path, "bag", br.name, scn, br.ts, br.outputs, br.actuators, metrics, notes,
                    br.counts, "; ".join(problems) or None, robot=br.robot, integrity=rec.integrity or None)

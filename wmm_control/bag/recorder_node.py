@@ -116,7 +116,13 @@ PARTNER_TIMEOUT_S = 2.0  # [s, wall] a writer silent this long is given up (a re
 END_MAX_S = 120.0  # [s, wall] after an announcement, the longest wait for the missing messages (even with progress)
 PENDING_MAX = 200_000  # messages waiting for their /clock at most (more: dropped, counted)
 HOT_BATCH = 64  # messages taken from one subscription in a row (nodes.spin.HotLoop)
+_SIM_STREAMS = (CLOCK_ABS, JOINT_STATES_ABS, ODOM_ABS, APPLIED_ABS)  # the sim's numbered streams
 _ANSWERS = (JOINT_COMMANDS_ABS, INTERNALS_ABS)  # lockstep: the last state's answer and law tick must be in the bag
+
+
+def _first_run_name(path: Path) -> str:
+    """The name of a recording's first bag, from any of its bags (``x_run3`` → ``x``)."""
+    return re.sub(r"_run\d+$", "", path.name)
 
 
 def bag_name(scenario: str, when: datetime.datetime | None = None) -> str:
@@ -173,13 +179,10 @@ class RecorderNode(Node):
             raise
 
     def _setup(self, scenario_text: str | None) -> None:
-        self.bag.set_custom_data("wmm.scenario", self.scenario)
-        self.bag.set_custom_data("wmm.recorded_at", datetime.datetime.now().astimezone().isoformat(timespec="seconds"))
-        self.bag.set_custom_data("wmm.namespace", self.get_namespace())  # the reader maps /ns/x back to /x
-        self.bag.set_custom_data("wmm.recorder", yaml.safe_dump(self.p, sort_keys=True))
-        if scenario_text is not None:
-            self.bag.set_custom_data("wmm.scenario_file", scenario_text)
-        self.stamper = SimClockStamper()
+        self._scenario_text = scenario_text
+        self._bag_custom()
+        self.run_index = 1  # the bags of this recorder: one run each (runs.py)
+        self._new_run_state()
         wanted = self.p["topics"] or list(DEFAULT_TOPICS)
         self._record = {t for t in wanted if not self._excluded(t)}
         self._subs: dict = {}
@@ -189,30 +192,12 @@ class RecorderNode(Node):
         self._canon: dict[str, str] = {}  # ... and back
         self._stamped: set[str] = set()
         self._tol_ns = int(self.p["stamp_tolerance_s"] * 1e9)
-        self._tracks: dict[str, SeqTracks] = {}
-        self.lost: dict[str, int] = {}
-        self._gaps: dict[str, int] = {}  # gaps seen per topic (their log is rate-limited)
-        self.foreign: dict[str, int] = {}
-        self.refused: dict[str, int] = {}
-        self.dropped: dict[str, int] = {}  # no sim time known to place them (a late joiner's first messages)
-        self.end: EndOfRun | None = None  # the sim's end-of-run announcement
-        self.ctrl_end: EndOfRun | None = None  # the controller's (its totals)
-        self.kept: dict[str, int] = {}  # per checked stream, the partner's messages in the bag
-        self.arrived: dict[str, int] = {}  # ... and those received (kept, or refused / dropped / unwritten)
-        self.published: dict[str, int] = {}  # the announced totals (sim and controller), at the end
-        self._end_s = 0.0  # when it came [s, monotonic]
-        self._progress = (0, 0.0)  # (received, when) for the end wait
-        self._answered_ns: dict[str, int] = {}  # lockstep: newest stamp seen on the answer streams
-        self._gave_up: dict[str, int] = {}  # what the end wait gave up on
-        self.incomplete = ""  # what the bag lacks, one line ('' = nothing): account()
         self.received = 0
         self.cutoff_src_ns: int | None = None  # set on a stop request: later messages are not recorded
         self.after_cutoff = 0
         self.finished = False
-        self.finish_reason = ""
         self._t_start = time.monotonic()
         self._clock_seen_publisher = False
-        self._clock_rx = 0.0  # [s, monotonic] when the last /clock was taken
         for topic in sorted(self._record - {CLOCK_ABS}):
             if topic in DEFAULT_TOPICS:
                 self._subscribe(topic, DEFAULT_TOPICS[topic].msgtype)
@@ -225,6 +210,45 @@ class RecorderNode(Node):
         self._last_discovery = 0.0
         self.get_logger().info(f"recording to {self.bag.path} ({len(self._subs)} topics so far; /clock once "
                                f"matched on {', '.join(self._ready_topics) or 'nothing'})")
+
+    def _bag_custom(self) -> None:
+        """The recorder's custom_data of every bag it writes (the summary comes at the close: _store_summary)."""
+        self.bag.set_custom_data("wmm.scenario", self.scenario)
+        self.bag.set_custom_data("wmm.recorded_at", datetime.datetime.now().astimezone().isoformat(timespec="seconds"))
+        self.bag.set_custom_data("wmm.namespace", self.get_namespace())  # the reader maps /ns/x back to /x
+        self.bag.set_custom_data("wmm.recorder", yaml.safe_dump(self.p, sort_keys=True))
+        if self._scenario_text is not None:
+            self.bag.set_custom_data("wmm.scenario_file", self._scenario_text)
+
+    def _new_run_state(self) -> None:
+        """What one bag's run accounts for, from scratch (the start, and each new run: :meth:`_next_run`)."""
+        self.stamper = SimClockStamper()
+        self._tracks: dict[str, SeqTracks] = {}
+        self.lost: dict[str, int] = {}
+        self._gaps: dict[str, int] = {}  # gaps seen per topic (their log is rate-limited)
+        self.foreign: dict[str, int] = {}
+        self.refused: dict[str, int] = {}
+        self.dropped: dict[str, int] = {}  # no sim time known to place them (a late joiner's first messages)
+        self.end: EndOfRun | None = None  # the sim's end-of-run announcement
+        self.ctrl_end: EndOfRun | None = None  # the controller's (its totals)
+        self.kept: dict[str, int] = {}  # per checked stream, the partner's messages in the bag
+        self.arrived: dict[str, int] = {}  # ... and those received (kept, or refused / dropped / unwritten)
+        self.published: dict[str, int] = {}  # the announced totals (sim and controller), at the end
+        self._end_s = 0.0  # when it came [s, monotonic]
+        self._progress = (self.received if hasattr(self, "received") else 0, 0.0)  # (received, when): the end wait
+        self._answered_ns: dict[str, int] = {}  # lockstep: newest stamp seen on the answer streams
+        self._gave_up: dict[str, int] = {}  # what the end wait gave up on
+        self.incomplete = ""  # what the bag lacks, one line ('' = nothing): account()
+        self.finish_reason = ""
+        self._clock_rx = 0.0  # [s, monotonic] when the last /clock was taken
+        self._clock_pairings = 0  # /clock writers paired with in this run (a second one: the sim restarted)
+        self.boundary_src_ns: int | None = None  # the first /clock of this run, when an earlier run came before
+        self.previous_run: dict[str, int] = {}  # messages of the earlier run that came after it ended: not recorded
+        self.run_start: dict | None = None  # how this run began (after an earlier one), for custom_data
+        self.run_end: dict | None = None  # how it ended when a next run took over
+        # per stream, the partner's messages published before this run (an earlier run's: in an earlier bag);
+        # the announced totals count from each writer's start, so this run's share is total − base
+        self._base: dict[str, int] = {}
 
     # -- set-up ---------------------------------------------------------------------------------------
     def _streams_matched(self) -> bool:
@@ -312,8 +336,12 @@ class RecorderNode(Node):
         partner, gap = tracks.add(seq, time.monotonic())
         if tracks.pairings != pairings:  # a new partner (a restarted node): its own count
             self.kept[topic] = self.arrived[topic] = 0
+            if topic == CLOCK_ABS:
+                self._clock_pairings += 1
+            if seq <= self._base.get(topic, 0):
+                self._base[topic] = 0  # a new writer, numbering from 1: nothing of it came before this run
         if partner:
-            self.arrived[topic] += 1
+            self.arrived[topic] = self.arrived.get(topic, 0) + 1
         if gap:
             self.lost[topic] = self.lost.get(topic, 0) + gap
             n = self._gaps[topic] = self._gaps.get(topic, 0) + 1
@@ -336,6 +364,13 @@ class RecorderNode(Node):
             self.after_cutoff += 1  # published after the stop request: not recorded
             return
         self.received += 1
+        if self.boundary_src_ns is not None and src < self.boundary_src_ns:
+            # published before this run's first /clock: the earlier run's, late (not mixed into this one)
+            self.previous_run[topic] = self.previous_run.get(topic, 0) + 1
+            seq = info.get("publication_sequence_number")
+            if seq is not None and topic in self._base:
+                self._base[topic] = max(self._base[topic], seq)
+            return
         counted = self._track(topic, info)
         if counted is None:
             return
@@ -344,28 +379,100 @@ class RecorderNode(Node):
             if isinstance(t, Reason):
                 self._refuse(topic, "clock_malformed")  # (either refusal: the recorder counts one key)
                 return
-            resolved = self.stamper.clock(src, t)
-            self._clock_rx = time.monotonic()
-            if CLOCK_ABS in self._record:
-                self.bag.write(self._connection(CLOCK_ABS), t, data)
-                if counted and not self.bag.failure:
-                    self.kept[CLOCK_ABS] += 1
-        else:
-            stamp = None
-            if topic in self._stamped:
-                stamp = read_header_stamp_ns(data)
-                if stamp is None:
-                    self._refuse(topic, "bad_stamp")
-                    return
-            if stamp is not None and topic in _ANSWERS and stamp > self._answered_ns.get(topic, -1):
-                self._answered_ns[topic] = stamp
-            if topic == DIAGNOSTICS_ABS and b": end_of_run" in data:
-                self._on_end_of_run(data)
-            if self.stamper.pending >= PENDING_MAX:
-                self._drop(topic)
+            boundary = self._boundary(t)
+            if boundary:
+                self._end_run(boundary, src, t, data, info)
                 return
-            resolved = self.stamper.stamp(src, (self._connection(topic), data, stamp, counted))
+            self._take_clock(src, t, data, counted)
+            return
+        stamp = None
+        if topic in self._stamped:
+            stamp = read_header_stamp_ns(data)
+            if stamp is None:
+                self._refuse(topic, "bad_stamp")
+                return
+        if stamp is not None and topic in _ANSWERS and stamp > self._answered_ns.get(topic, -1):
+            self._answered_ns[topic] = stamp
+        if topic == DIAGNOSTICS_ABS and b": end_of_run" in data:
+            self._on_end_of_run(data)
+        if self.stamper.pending >= PENDING_MAX:
+            self._drop(topic)
+            return
+        seq = info.get("publication_sequence_number")
+        self._write(self.stamper.stamp(src, (self._connection(topic), data, stamp, counted, src, seq)))
+
+    def _take_clock(self, src: int, t: int, data: bytes, counted: bool) -> None:
+        """A /clock of this run: the timeline moves on, the messages it resolves are written."""
+        resolved = self.stamper.clock(src, t)
+        self._clock_rx = time.monotonic()
+        if CLOCK_ABS in self._record:
+            self.bag.write(self._connection(CLOCK_ABS), t, data)
+            if counted and not self.bag.failure:
+                self.kept[CLOCK_ABS] = self.kept.get(CLOCK_ABS, 0) + 1
         self._write(resolved)
+
+    # -- one run per bag ---------------------------------------------------------------------------------
+    def _boundary(self, t_ns: int) -> str:
+        """Whether this /clock starts a new run: 'reset' (the partner's sim time went back: ``~/reset``),
+        'restart' (a second /clock writer paired: the sim was restarted), '' (the run goes on)."""
+        if self._clock_pairings > 1:
+            return "restart"
+        last = self.stamper.last_clock
+        return "reset" if last is not None and t_ns < last[1] else ""
+
+    def _end_run(self, why: str, src: int, t_ns: int, data: bytes, info: dict) -> None:
+        """The run this bag holds ended at the /clock (``src``, ``t_ns``) of the next one: a restart ends the
+        recording when ``stop_on_sim_exit`` (the sim the bag followed is gone); otherwise this bag is closed
+        and the next run goes into a bag of its own, ``<bag>_run<N>`` (docs/ros_interface.md, "One run per
+        bag"). Messages published before that /clock belong to this bag; those after, to the next."""
+        last = self.stamper.last_clock
+        at = last[1] * 1e-9 if last is not None else 0.0
+        what = "~/reset" if why == "reset" else "a restarted sim (a new /clock writer)"
+        if why == "restart" and self.p["stop_on_sim_exit"]:
+            self.cutoff_src_ns = src  # nothing of the next sim's run goes in
+            self.finished = True
+            self.finish_reason = f"the sim it followed is gone: {what} at t = {at:.3f} s; this bag ends there"
+            self.run_end = {"reason": why, "at_sim_time_s": at, "next": None}
+            self.get_logger().warn(self.finish_reason + " (stop_on_sim_exit)")
+            return
+        carried = []
+        for t_pub, item in self.stamper.flush():
+            if item[4] < src:
+                self._write([(t_pub, item)])
+            else:
+                carried.append(item)  # the next run's, taken before its first /clock
+        nxt = self.bag.path.with_name(f"{_first_run_name(self.bag.path)}_run{self.run_index + 1}")
+        self.run_end = {"reason": why, "at_sim_time_s": at, "next": nxt.name}
+        self.finish_reason = f"the run ended: {what} at t = {at:.3f} s; the next run goes to {nxt}"
+        self.finish()
+        base = {t: tr.partner_last or 0 for t, tr in self._tracks.items()}  # (the same writers go on after a reset)
+        if why == "restart":  # the new sim's writers number from 1
+            base.update({t: 0 for t in _SIM_STREAMS})
+        seq = info.get("publication_sequence_number")
+        base[CLOCK_ABS] = seq - 1 if seq is not None else 0  # (this /clock, the run's first, was counted already)
+        previous = self.bag.path
+        self.bag = BagWriter(nxt, storage=self.p["storage"], compression=self.p["compression"],
+                             min_free_mb=self.p["min_free_mb"], chunk_s=self.p["chunk_s"])
+        self.bag.before_close = self._store_summary
+        self.run_index += 1
+        self._bag_custom()
+        self._new_run_state()
+        self._base = base
+        self.boundary_src_ns = src
+        self.run_start = {"reason": why, "run": self.run_index, "previous": previous.name}
+        if why == "restart":  # a new sim: its parameters are fetched again
+            self._params.pop("wmm_sim", None)
+            self._param_futures.pop("wmm_sim", None)
+        if self._params:
+            self._store_params()
+        self.get_logger().info(f"a new run ({what}): recording to {nxt}")
+        counted = self._track(CLOCK_ABS, info)
+        self._take_clock(src, t_ns, data, bool(counted))
+        for conn, payload, stamp, _, s_ns, seq in carried:
+            topic = self._canon[conn.topic]
+            counted = self._track(topic, {"publication_sequence_number": seq})
+            if counted is not None:
+                self._write(self.stamper.stamp(s_ns, (self._connection(topic), payload, stamp, counted, s_ns, seq)))
 
     def _on_end_of_run(self, data: bytes) -> None:
         """The end-of-run announcements (protocol.EndOfRun): the sim's (what the bag must hold to be complete) and
@@ -440,7 +547,7 @@ class RecorderNode(Node):
         """Store resolved messages: bag time = the header stamp when it agrees with the sim time at publication
         (or that time is unknown), else that time; a message with neither is dropped (counted)."""
         tol = self._tol_ns
-        for t_pub, (conn, payload, stamp, counted) in resolved:
+        for t_pub, (conn, payload, stamp, counted, _, _) in resolved:
             if t_pub is None:
                 if stamp is None:
                     self._drop(conn.topic)
@@ -450,7 +557,8 @@ class RecorderNode(Node):
                 t = stamp if stamp is not None and abs(stamp - t_pub) <= tol else t_pub
             self.bag.write(conn, t, payload)
             if counted and not self.bag.failure:
-                self.kept[self._canon[conn.topic]] += 1
+                topic = self._canon[conn.topic]
+                self.kept[topic] = self.kept.get(topic, 0) + 1
 
     # -- housekeeping (10 Hz wall timer) --------------------------------------------------------------
     def _tick(self) -> None:
@@ -525,7 +633,9 @@ class RecorderNode(Node):
         their writers' numbering (SeqTracks). Sets :attr:`incomplete` (one line, '' = nothing lost) and the
         finish reason (unless a signal stopped the recording)."""
         self._write(self.stamper.flush())
-        self.published = self.announced()
+        # this run's share of the announced totals (they count from each writer's start: an earlier run's
+        # messages are in an earlier bag)
+        self.published = {t: max(n - self._base.get(t, 0), 0) for t, n in self.announced().items()}
         for topic, n in self._gave_up.items():  # a stream without a total: what the end wait gave up on
             if topic not in self.published:
                 self.lost[topic] = self.lost.get(topic, 0) + n
@@ -533,8 +643,8 @@ class RecorderNode(Node):
         self.lost = lost = {t: n for t, n in self.lost.items() if n}  # (wmm.published names the streams covered)
         self.incomplete = ", ".join(f"{t} {n} of {self.published[t]}" if t in self.published else f"{t} {n}"
                                     for t, n in sorted(lost.items()))
-        if self.finish_reason == "signal":
-            return
+        if self.finish_reason == "signal" or self.run_end is not None:
+            return  # (a signal, or the next run: the reason says so already)
         if self.end is None:
             self.finish_reason = "the sim exited without announcing the end of the run" if self.finished else ""
         elif lost:
@@ -567,9 +677,12 @@ class RecorderNode(Node):
             else:
                 values = [parameter_value_to_python(v) for v in future.result().values]
                 self._params[name] = {k: v for k, v in zip(self._param_names[name], values) if v is not None}
-                self.bag.set_custom_data("wmm.params", yaml.safe_dump(
-                    {n: {"ros__parameters": nest(p)} for n, p in self._params.items()}, sort_keys=True))
+                self._store_params()
                 self.get_logger().info(f"stored the {len(values)} parameters of {name}")
+
+    def _store_params(self) -> None:
+        self.bag.set_custom_data("wmm.params", yaml.safe_dump(
+            {n: {"ros__parameters": nest(p)} for n, p in self._params.items()}, sort_keys=True))
 
     # -- end ------------------------------------------------------------------------------------------
     def finish(self) -> None:
@@ -583,10 +696,13 @@ class RecorderNode(Node):
         self.bag.close()
         counts = ", ".join(f"{t} {n}" for t, n in sorted(self.bag.counts.items()))
         takeover = self.end is not None and self.end.partner_changes
-        log = self.get_logger().error if self.incomplete or takeover else self.get_logger().info
-        log(f"wrote {self.bag.path} ({self.finish_reason or 'stopped'}): {counts}"
-            + (f"; INCOMPLETE, lost: {self.incomplete}" if self.incomplete and "INCOMPLETE" not in self.finish_reason
-               else ""))
+        line = (f"wrote {self.bag.path} ({self.finish_reason or 'stopped'}): {counts}"
+                + (f"; INCOMPLETE, lost: {self.incomplete}" if self.incomplete
+                   and "INCOMPLETE" not in self.finish_reason else ""))
+        if self.incomplete or takeover:  # (one severity per call site: rclpy refuses a change between calls)
+            self.get_logger().error(line)
+        else:
+            self.get_logger().info(line)
 
     def _store_summary(self) -> None:
         """The run's summary in custom_data, just before the bag closes (also when writing failed)."""
@@ -598,6 +714,11 @@ class RecorderNode(Node):
                            ("wmm.dropped", self.dropped), ("wmm.unwritten", self.bag.unwritten),
                            ("wmm.published", self.published), ("wmm.kept", self.kept)):
             self.bag.set_custom_data(key, json.dumps(value, sort_keys=True))
+        if self.previous_run:
+            self.bag.set_custom_data("wmm.previous_run_messages", json.dumps(self.previous_run, sort_keys=True))
+        for key, value in (("wmm.run_start", self.run_start), ("wmm.run_end", self.run_end)):
+            if value is not None:  # (one run per bag: how this one began after, or ended before, another)
+                self.bag.set_custom_data(key, json.dumps(value, sort_keys=True))
         end = self.end
         if end is not None:  # the sim's count of controller takeovers (docs/safety.md): exit 4 from analyze
             self.bag.set_custom_data("wmm.partner_changes", str(end.partner_changes))

@@ -109,11 +109,11 @@ class DdsSimOutbox:
             return
         self._announced = True
         rate = stepper.run_steps_per_s()
+        accepted, refused, changes = stepper.run_counts()
         end = EndOfRun(stepper.mode, reason, stepper.last_state_ns,
                        {canonical(topics.CLOCK): stepper.clock_seq, canonical(topics.JOINT_STATES): stepper.js_seq,
                         canonical(topics.ODOM): stepper.js_seq, canonical(topics.APPLIED): stepper.applied_seq},
-                       rate, None if rate is None else stepper.nominal_steps_per_s, stepper.partner_changes,
-                       stepper.commands_accepted, dict(stepper.rejected))
+                       rate, None if rate is None else stepper.nominal_steps_per_s, changes, accepted, refused)
         self.status(stepper.k * stepper.dt_ns, 0, reason, end.values(), name=END_OF_RUN_STATUS)
 
     @property

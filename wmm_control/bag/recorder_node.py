@@ -21,6 +21,10 @@
   after ``end_timeout_s`` without progress is counted in ``wmm.lost``. Without an announcement (a sim that
   crashed or was killed) it ends when the sim's /clock publisher is gone, after draining what DDS delivered.
   On Ctrl-C or SIGTERM it drains what DDS has already delivered. Then it writes the index and metadata.yaml.
+- **One run per bag**: a ``~/reset`` (the partner's /clock goes back) or a restarted sim (a second /clock
+  writer pairs) ends the bag's run at that /clock; then ``stop_on_sim_exit`` ends the recording after a restart,
+  and otherwise (and after a reset) the next run goes into ``<bag>_run<N>`` (``wmm.run_start``,
+  ``wmm.run_end``; docs/ros_interface.md, "One run per bag").
 - **Losses per writer** (:class:`~wmm_control.protocol.SeqTracks`): a gap in one writer's numbering is a
   loss; a second writer on a topic is never a gap. ``wmm.foreign`` counts messages of another writer on the
   experiment's own streams (not recorded).

@@ -8,7 +8,7 @@ outranks bad input, which outranks an incomplete run.
 1    INCOMPLETE  written, but the run or its recording is incomplete (the sim stopped early, messages lost)
 2    BAD_INPUT   bad input or an unreadable file: one line on stderr, nothing written
 3    DIVERGED    written, but the run diverged (metrics.json ``diverged``)
-4    INTEGRITY   the run or the file cannot be trusted: a controller takeover, a failed checksum
+4    INTEGRITY   the run or the file cannot be trusted: a controller takeover, a failed checksum, two runs in a bag
 ===  ==========  =====================================================================================
 """
 

@@ -86,6 +86,15 @@ def _scenario(config: str | None, name: str | None, overrides: list[str]) -> Sce
     raise BagError(f"the scenario {name!r} is not in config/: give it with --config FILE")
 
 
+def _mixed(br) -> str:
+    """One line when the bag holds more than one run (a recorder from before "one run per bag" kept recording
+    through a ~/reset or a restarted sim): its metrics mix the runs, exit 4."""
+    if not br.mixed_runs:
+        return ""
+    return (f"the bag holds more than one run: {br.mixed_runs} state stamps carry two different states (a ~/reset "
+            "or a restarted sim recorded into one bag): its metrics mix them")
+
+
 def _ended_early(br) -> bool:
     """Whether the bag's run ended with a ~/reset or a restart of the sim (wmm.run_end): not a whole run, even
     when it has no duration to reach."""
@@ -165,7 +174,8 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
         problems = [p for p in (_incomplete(br) if not br.complete or _ended_early(br) else None, rec.problem) if p]
         metrics = json_native({**bag_metrics(br, scn), **rec.metrics})
         return Run(path, "bag", br.name, scn, br.ts, br.outputs, br.actuators, metrics, notes,
-                   br.counts, "; ".join(problems) or None, robot=br.robot, integrity=rec.integrity or None)
+                   br.counts, "; ".join(problems) or None, robot=br.robot,
+                   integrity="; ".join(p for p in (rec.integrity, _mixed(br)) if p) or None)
     if _holds_bag_files(path):
         raise BagError(f"{path} has no metadata.yaml (the recorder was cut off?): repair it with "
                        f"`wmm bag repair {path}`")

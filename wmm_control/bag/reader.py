@@ -93,6 +93,7 @@ class BagRun:
     duration_s: float = 0.0  # the span of the rows [s]: row slots × dt_s
     loop: dict = field(default_factory=dict)  # what the loop did (the metrics keys of the module docstring)
     robot: object = None  # the sim's robot file, loaded once for the analysis (a LoadedRobot), None if it cannot be
+    mixed_runs: int = 0  # state stamps recorded with two different states: more than one run in the bag
 
     @property
     def name(self) -> str:
@@ -221,6 +222,7 @@ def read_bag(path: str | Path, *, scenario: Scenario | None = None, overrides: l
         raise BagError(f"{path}: cannot read the bag ({type(err).__name__}: {one_line(err)}): try "
                        f"{repair_hint(path)}") from err
     build_timeseries(run, streams)
+    run.mixed_runs = streams.js_conflicts
     return run
 
 

@@ -185,7 +185,7 @@ class RecorderNode(Node):
     def _setup(self, scenario_text: str | None) -> None:
         self._scenario_text = scenario_text
         self._bag_custom()
-        self.run_index = 1  # the bags of this recorder: one run each (runs.py)
+        self.run_index = 1  # which of this recorder's bags, one run each, is being written
         self._new_run_state()
         wanted = self.p["topics"] or list(DEFAULT_TOPICS)
         self._record = {t for t in wanted if not self._excluded(t)}
@@ -225,7 +225,7 @@ class RecorderNode(Node):
             self.bag.set_custom_data("wmm.scenario_file", self._scenario_text)
 
     def _new_run_state(self) -> None:
-        """What one bag's run accounts for, from scratch (the start, and each new run: :meth:`_next_run`)."""
+        """What one bag's run accounts for, from scratch (the start, and each new run: :meth:`_end_run`)."""
         self.stamper = SimClockStamper()
         self._tracks: dict[str, SeqTracks] = {}
         self.lost: dict[str, int] = {}

@@ -5,8 +5,8 @@ messages the bag does not hold: for an announced stream exactly published − re
 announced totals: the streams whose accounting is exact) and ``wmm.end_of_run`` (the sim's announcement, with the
 steps per wall second a realtime run held) and ``wmm.partner_changes`` (the controller takeovers the sim found,
 :mod:`wmm_sim.takeover`). Where the announcement has the sim's own command counts, ``command_count`` is the
-commands it accepted and ``commands_refused`` those it refused, by reason. :func:`recording_report` turns them into the one line `wmm analyze` and
-`wmm demo` print, the metrics they add, and whether the bag is complete — the same numbers as the recorder's own
+commands it accepted and ``commands_refused`` those it refused, by reason. :func:`recording_report` turns them
+into the one line `wmm analyze` and `wmm demo` print, the metrics they add, and whether the bag is complete — the same numbers as the recorder's own
 last log line and metadata.yaml.
 """
 

@@ -1,7 +1,9 @@
 r"""Reference trajectories for the outputs y = [P_R, γ¹ | φ, q_r] (9).
 
 The circle: P_R,d(t) = c + r [cos(ω t + φ_0), sin(ω t + φ_0)], with exact ẏ_d and ÿ_d; the other outputs
-(γ¹ or the heading of (3,0), then the arm joints) hold constant targets (θ_d for the arm).
+(γ¹ or the heading of (3,0), then the arm joints) hold constant targets (θ_d for the arm). The other shapes
+(figure-eight, Lissajous, polyline, waypoints, speed step, and an arm path) are in
+:mod:`wmm_control.reference.shapes`; :func:`make_trajectory` is the one factory (reference node, runner, render).
 
 :class:`Trajectory` is the contract every shape keeps (the reference parameter ``shape``'s choices), checked
 in test/test_contracts.py by name, signature and one real sample.
@@ -15,8 +17,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from wmm_control.errors import ConfigError
+from wmm_control.reference import shapes
 
-__all__ = ["Trajectory", "CircleTrajectory", "make_trajectory"]
+__all__ = ["Trajectory", "CircleTrajectory", "SHAPES", "make_trajectory"]
 
 
 @runtime_checkable
@@ -68,14 +71,36 @@ class CircleTrajectory:
         return tuple(np.array([o[i] for o in out]) for i in range(3))  # type: ignore[return-value]
 
 
+#: shape → the trajectory of P_R from the reference parameters P and the constant targets of the other outputs
+SHAPES = {
+    "circle": lambda P, tg: CircleTrajectory(P["center"], P["radius"], P["omega"], P["phase0"], tg),
+    "figure_eight": lambda P, tg: shapes.FigureEight(P["center"], P["size"], P["omega"], P["phase0"], tg),
+    "lissajous": lambda P, tg: shapes.Lissajous(P["center"], P["size"], P["frequencies"], P["omega"], P["phase0"],
+                                                tg),
+    "polyline": lambda P, tg: shapes.Polyline(P["points"], P["speed"], tg),
+    "waypoints": lambda P, tg: shapes.Waypoints(P["points"], P["times"], tg),
+    "speed_step": lambda P, tg: shapes.SpeedStep(P["center"], P["radius"], P["omega"], P["omega1"], P["t_step"],
+                                                 P["blend_s"], P["phase0"], tg),
+}
+
+
 def make_trajectory(params: dict, n_extra: int, n_arm: int) -> Trajectory:
-    """The reference node's trajectory from its parameters (shape, center, radius, omega, phase0, …)."""
-    if params["shape"] != "circle":
-        raise ConfigError(f"shape: only 'circle' is implemented, got {params['shape']!r}")
+    """The reference node's trajectory from its parameters: ``shape`` picks the path of P_R (only that shape's
+    parameters are checked), the γ¹/φ outputs hold extra_targets, the arm joints arm_targets, or follow
+    arm_points at arm_times when those are given (docs/trajectories.md)."""
+    build = SHAPES.get(params["shape"])
+    if build is None:
+        raise ConfigError(f"shape: expected one of {', '.join(SHAPES)}, got {params['shape']!r}")
     arm = list(params["arm_targets"])
     if len(arm) != n_arm:
         raise ConfigError(f"arm_targets: expected {n_arm} angles (one per arm joint), got {len(arm)}")
     extra = list(params["extra_targets"]) or [0.0] * n_extra
     if len(extra) != n_extra:
         raise ConfigError(f"extra_targets: expected {n_extra} values (the γ¹/φ outputs), got {len(extra)}")
-    return CircleTrajectory(params["center"], params["radius"], params["omega"], params["phase0"], extra + arm)
+    traj = build(params, extra + arm)
+    arm_points, arm_times = params.get("arm_points", []), params.get("arm_times", [])
+    if not (arm_points or arm_times):
+        return traj
+    if n_arm == 0:
+        raise ConfigError("arm_points: expected none, the robot has no arm joints")
+    return shapes.ArmPath(traj, arm_times, arm_points, n_arm)

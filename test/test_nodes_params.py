@@ -166,6 +166,21 @@ def test_reference_change_publishes_a_new_window():
         assert not results[0].successful and "preview_s" in results[0].reason
 
 
+def test_reference_shape_changes_live_one_parameter_at_a_time():
+    """points, then shape = polyline: both accepted (only the chosen shape's parameters are checked) and the
+    window carries the polyline; odd-length points for the polyline are refused with the reason, unchanged."""
+    scn = load_scenario(CONFIG, ["sim.duration=10.0"])
+    with InProcessStack(scn) as stack:
+        paused_after(stack, 10)
+        results = set_params(stack, "wmm_reference", {"points": [2.0, 0.0, 2.0, 2.0], "shape": "polyline"})
+        assert all(r.successful for r in results), [r.reason for r in results]
+        assert type(stack.reference.trajectory).__name__ == "Polyline"
+        assert stack.spin_until(lambda: np.allclose(stack.controller.window.Y[:, 0], 2.0), 5.0)  # x = 2 on it
+        results = set_params(stack, "wmm_reference", {"points": [2.0, 0.0, 2.0]})
+        assert not results[0].successful and "points: expected at least 2 points of 2" in results[0].reason
+        assert get_params(stack, "wmm_reference", ["points"]) == {"points": [2.0, 0.0, 2.0, 2.0]}
+
+
 def test_sim_torque_limit_can_be_lowered_live():
     """limits.torque lowered on the sim caps the applied effort from the next step; raising it above the
     plant's start-up saturation is refused."""

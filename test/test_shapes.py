@@ -312,3 +312,13 @@ def test_only_the_chosen_shapes_parameters_are_checked():
     """A circle does not care about points (so that points, then shape, can be set one at a time, live)."""
     tr = traj("circle", "reference.points=[1.0]", "reference.times=[]")
     assert isinstance(tr, CircleTrajectory)
+
+
+def test_the_render_draws_a_polyline_up_to_its_last_point():
+    """`wmm render`'s reference path: the whole diamond of config/shape_polyline.yaml (28 s, not one turn at ω)."""
+    from types import SimpleNamespace
+
+    from wmm_control.render.frames import reference_path
+
+    path = reference_path(SimpleNamespace(scenario=load_scenario("config/shape_polyline.yaml"), robot=None), 5.0)
+    np.testing.assert_allclose([path.min(axis=0), path.max(axis=0), path[-1]], [[-2, -2], [2, 2], [2, 0]], atol=1e-9)

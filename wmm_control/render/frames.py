@@ -71,8 +71,9 @@ def ppf_margin(run: Run, rows: slice | np.ndarray) -> float:
 
 
 def reference_path(run: Run, t_end: float) -> np.ndarray:
-    """(K, 2) the scenario's reference for P_R [m]: the whole circle (one turn from t = 0), whatever part of it
-    the run covers; a reference that does not turn (ω = 0) over [0, max(duration, t_end)]."""
+    """(K, 2) the scenario's reference for P_R [m]: the whole circle (one turn from t = 0: 2π/|ω|, one period of
+    the figure-eight too), whatever part of it the run covers; a polyline or waypoints up to their last point; a
+    reference that does not turn (ω = 0) over [0, max(duration, t_end)]."""
     from wmm_control.model.loaded import load_robot
     from wmm_control.reference import make_trajectory
 
@@ -81,6 +82,7 @@ def reference_path(run: Run, t_end: float) -> np.ndarray:
     traj = make_trajectory(scn.reference, desc.p - 2 - desc.n, desc.n)
     omega = abs(float(scn.reference.get("omega", 0.0)))
     span = 2 * math.pi / omega if omega > 0 else max(float(scn.sim["duration"]), t_end)  # a circle: one turn
+    span = getattr(getattr(traj, "base", traj), "end_s", span)  # polyline, waypoints (under an arm path too)
     return np.array([traj.sample(float(t))[0][:2] for t in np.linspace(0.0, span, REFERENCE_POINTS)])
 
 

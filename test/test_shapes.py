@@ -315,10 +315,12 @@ def test_only_the_chosen_shapes_parameters_are_checked():
 
 
 def test_the_render_draws_a_polyline_up_to_its_last_point():
-    """`wmm render`'s reference path: the whole diamond of config/shape_polyline.yaml (28 s, not one turn at ω)."""
+    """`wmm render`'s reference path: the whole diamond of config/shape_polyline.yaml at 0.2 m/s (57 s), not the
+    31 s of one turn at ω."""
     from types import SimpleNamespace
 
     from wmm_control.render.frames import reference_path
 
-    path = reference_path(SimpleNamespace(scenario=load_scenario("config/shape_polyline.yaml"), robot=None), 5.0)
+    scn = load_scenario("config/shape_polyline.yaml", ["reference.speed=0.2"])
+    path = reference_path(SimpleNamespace(scenario=scn, robot=None), 5.0)
     np.testing.assert_allclose([path.min(axis=0), path.max(axis=0), path[-1]], [[-2, -2], [2, 2], [2, 0]], atol=1e-9)

@@ -227,7 +227,8 @@ class SpeedStep(PlanarTrajectory):
         self.cx, self.cy = finite("center", center, 2).tolist()
         self.radius, self.t_step = number("radius", radius, 0.0), number("t_step", t_step, 0.0)
         self.blend_s = number("blend_s", blend_s, 0.0, strict=True)
-        self.omega, self.omega1, self.phase0 = number("omega", omega), number("omega1", omega1), number("phase0", phase0)
+        self.omega, self.omega1 = number("omega", omega), number("omega1", omega1)
+        self.phase0 = number("phase0", phase0)
 
     def _angle(self, t: float) -> tuple[float, float, float]:
         """θ, θ̇, θ̈ at t."""

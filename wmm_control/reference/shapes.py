@@ -66,12 +66,12 @@ def number(name: str, value, minimum: float | None = None, strict: bool = False)
     return x
 
 
-def points(name: str, flat, dim: int, n_min: int = 2) -> np.ndarray:
+def points(name: str, flat, dim: int, n_min: int = 2, layout: str = "flat: x0, y0, x1, y1, …") -> np.ndarray:
     """A flat list x0, y0, x1, y1, … (dim values per point) as (N, dim); at least n_min points."""
     arr = finite(name, flat)
     if dim < 1 or arr.size % dim or arr.size < n_min * dim:
-        raise ConfigError(f"{name}: expected at least {n_min} points of {dim} values each (flat: x0, y0, x1, y1, "
-                          f"…), got {arr.size} values")
+        raise ConfigError(f"{name}: expected at least {n_min} points of {dim} values each ({layout}), got {arr.size} "
+                          "values")
     return arr.reshape(-1, dim)
 
 
@@ -255,7 +255,7 @@ class ArmPath:
 
     def __init__(self, base, times, flat_points, n_arm: int):
         self.base, self.p = base, base.p
-        pts = points("arm_points", flat_points, n_arm, n_min=2)
+        pts = points("arm_points", flat_points, n_arm, layout="flat: one value per arm joint, row after row")
         self.spline = ClampedSpline(increasing("arm_times", times, len(pts)), pts)
         self._lo = base.p - n_arm
 

@@ -26,7 +26,6 @@ import math
 from bisect import bisect_right
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from wmm_control.errors import ConfigError
 
@@ -186,6 +185,8 @@ class ClampedSpline:
     """
 
     def __init__(self, times: np.ndarray, values: np.ndarray):
+        from scipy.interpolate import CubicSpline  # here: scipy.interpolate takes ~0.5 s to import
+
         self.times, self.values = times, values
         self.c = CubicSpline(times, values, bc_type="clamped").c
         self._t = times.tolist()

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from wmm_control.model.description import load_description
+from wmm_control.params import defaults
 from wmm_control.runner import TIMESERIES_KEYS, build_experiment, run
 from wmm_control.scenario import load_scenario
 
@@ -64,16 +65,25 @@ CASES = {
 # recordings, left out of the fingerprint so that the pre-optimisation recordings stay the reference.
 NODE_ONLY = {"wmm_sim": ("wait_for_controller", "reoffer_period", "viz_rate_hz"),
              "wmm_controller": ("command_array", "internals_every")}
+# The reference shapes' parameters (docs/trajectories.md), added after the recordings: left out of the
+# fingerprint while they hold their defaults (the recordings' circle never reads them); a case that sets one
+# is fingerprinted with it.
+ADDED_AT_DEFAULT = {"wmm_reference": ("size", "frequencies", "points", "speed", "times", "omega1", "t_step",
+                                      "blend_s", "arm_points", "arm_times")}
 
 
 def _fingerprint(scn) -> str:
     """sha256 of what the closed loop depends on, read by the parsers (never by the code under test): the
-    scenario's parameters (but NODE_ONLY), the robot descriptions and their Pinocchio inertias, placements,
-    damping and armature (a contact-only edit of a robot file, which the exact-model plant ignores, keeps it)."""
+    scenario's parameters (but NODE_ONLY, and ADDED_AT_DEFAULT at their defaults), the robot descriptions and
+    their Pinocchio inertias, placements, damping and armature (a contact-only edit of a robot file, which the
+    exact-model plant ignores, keeps it)."""
     import pinocchio as pin
 
-    params = {node: {k: v for k, v in section.items() if k not in NODE_ONLY.get(node, ())}
-              for node, section in scn.params.items()}
+    def kept(node: str, key: str, value) -> bool:
+        return key not in NODE_ONLY.get(node, ()) and not (
+            key in ADDED_AT_DEFAULT.get(node, ()) and value == defaults(node)[key])
+
+    params = {node: {k: v for k, v in section.items() if kept(node, k, v)} for node, section in scn.params.items()}
     h = hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode())
     for section in (scn.sim, scn.controller):
         desc = load_description(section["model.description"])

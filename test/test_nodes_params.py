@@ -179,6 +179,13 @@ def test_reference_shape_changes_live_one_parameter_at_a_time():
         results = set_params(stack, "wmm_reference", {"points": [2.0, 0.0, 2.0]})
         assert not results[0].successful and "points: expected at least 2 points of 2" in results[0].reason
         assert get_params(stack, "wmm_reference", ["points"]) == {"points": [2.0, 0.0, 2.0, 2.0]}
+        results = set_params(stack, "wmm_reference", {"shape": "waypoints"})  # the default times: 5, not 2
+        assert not results[0].successful and "times: expected 2 times" in results[0].reason
+        c = client(stack, "wmm_reference")  # both at once: one candidate, checked as a whole
+        res = ask(stack, c.set_parameters_atomically([Parameter("shape", value="waypoints"),
+                                                      Parameter("times", value=[0.0, 5.0])])).result
+        assert res.successful, res.reason
+        assert type(stack.reference.trajectory).__name__ == "Waypoints"
 
 
 def test_sim_torque_limit_can_be_lowered_live():

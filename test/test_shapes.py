@@ -281,7 +281,7 @@ BAD = [
     ("speed_step", ["reference.omega1=.nan"], "omega1: expected a finite number"),
     ("arm_path", ["reference.arm_points=[0.5, 0.5, 1.0]"], "arm_points: expected at least 2 points of 2 values"),
     ("arm_path", ["reference.arm_times=[0.5, 4.0]"], "arm_times: expected 3 times (one per point), got 2"),
-    ("arm_path", ["reference.arm_points=[]"], "arm_points: expected at least 2 points"),
+    ("arm_path", ["reference.arm_points=[0.5, 0.5]"], "arm_points: expected at least 2 points"),
 ]
 
 
@@ -309,9 +309,10 @@ def test_make_trajectory_itself_refuses_what_the_loader_would(key, value, messag
 
 
 def test_only_the_chosen_shapes_parameters_are_checked():
-    """A circle does not care about points (so that points, then shape, can be set one at a time, live)."""
-    tr = traj("circle", "reference.points=[1.0]", "reference.times=[]")
-    assert isinstance(tr, CircleTrajectory)
+    """A circle does not care about points, nor the arm about arm_times without arm_points (so that they can be
+    set first, one at a time, live)."""
+    tr = traj("circle", "reference.points=[1.0]", "reference.times=[]", "reference.arm_times=[1.0]")
+    assert isinstance(tr, CircleTrajectory)  # and arm_times alone is not an arm path
 
 
 def test_the_render_draws_a_polyline_up_to_its_last_point():

@@ -180,7 +180,8 @@ REFERENCE = [
     _p("arm_targets", FLOATS, [0.7853981633974483, 0.7853981633974483], "θ_d [rad], desired arm joints", -10.0, 10.0),
     _p("arm_points", FLOATS, [], "arm joints along a clamped C² spline: flat, n values per time (empty = hold "
        "arm_targets)", -10.0, 10.0),
-    _p("arm_times", FLOATS, [], "time of each arm_points row [s], strictly increasing", 0.0, 1e6),
+    _p("arm_times", FLOATS, [], "time of each arm_points row [s], strictly increasing (read with arm_points only)",
+       0.0, 1e6),
     _p("extra_targets", FLOATS, [], "desired values of the γ¹ / φ outputs (empty = 0)", -10.0, 10.0),
     _pos("preview_s", FLOAT, 0.5, "length of the published preview window [s]", 100.0),
     _p("preview_dt", FLOAT, 0.01, "spacing of preview samples [s]", 1e-4, 10.0),

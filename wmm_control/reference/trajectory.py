@@ -98,9 +98,9 @@ def make_trajectory(params: dict, n_extra: int, n_arm: int) -> Trajectory:
     if len(extra) != n_extra:
         raise ConfigError(f"extra_targets: expected {n_extra} values (the γ¹/φ outputs), got {len(extra)}")
     traj = build(params, extra + arm)
-    arm_points, arm_times = params.get("arm_points", []), params.get("arm_times", [])
-    if not (arm_points or arm_times):
+    arm_points = params.get("arm_points", [])
+    if not arm_points:  # arm_times is read only with arm_points (so it may be set first, live)
         return traj
     if n_arm == 0:
         raise ConfigError("arm_points: expected none, the robot has no arm joints")
-    return shapes.ArmPath(traj, arm_times, arm_points, n_arm)
+    return shapes.ArmPath(traj, params["arm_times"], arm_points, n_arm)

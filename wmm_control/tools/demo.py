@@ -150,8 +150,12 @@ def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None,
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init()
+    # Ctrl-C is the demo's to handle (KeyboardInterrupt: stop the stack, exit 130). With rclpy's own handler a
+    # SIGINT shut the context down first, and spin_once raised ExternalShutdownException: a traceback and exit 1
+    # in about half the runs (test_demo's Ctrl-C test, under load).
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("wmm_demo", namespace=namespace or None)
     bar = _Progress(total_s, progress)
 

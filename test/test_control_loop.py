@@ -494,7 +494,8 @@ def test_lockstep_states_wait_for_a_window_that_covers_them(rig, window_raw):
 
 def test_realtime_ticks_on_the_newest_state_or_answers_zero_effort(rig, window_raw):
     """Nothing before a state, nor before the first tick can run (a stale first state); then the law on the newest
-    state; zero effort (stamped with that state) when it is stale, invalid, or beyond the window."""
+    state; zero effort (stamped with that state) when it is stale or invalid; beyond the window, the law on the
+    window's last point held with zero velocity (said once)."""
     r = rig("realtime", state_timeout=0.05)
     loop = r.loop
     loop.on_timer(0)
@@ -513,12 +514,14 @@ def test_realtime_ticks_on_the_newest_state_or_answers_zero_effort(rig, window_r
     r.send(201 * MS, q=q)
     loop.on_timer(201 * MS)
     assert not loop.stale and r.out.commands[-1][::2] == (201 * MS, None) and loop.events["invalid_state"] == 1
-    r.send(2500 * MS)  # beyond the window [0, 2 s]
-    loop.on_timer(2500 * MS)
-    loop.on_timer(2500 * MS)
-    assert r.out.commands[-1][::2] == (2500 * MS, None) and loop.events["reference_not_covering"] == 2
-    assert len(r.log.messages("error", "/reference does not cover t = 2.500000 s")) == 2  # 1st, 2nd
     assert loop.ticks == 2
+    r.send(2500 * MS)  # beyond the window [0, 2 s]: its last point held, the law runs (never zero effort)
+    loop.on_timer(2500 * MS)
+    loop.on_timer(2501 * MS)
+    assert r.stamps()[-2:] == [2500 * MS] * 2 and all(c[2] is not None for c in r.out.commands[-2:])
+    assert loop.events["reference_hold"] == 2 and loop.ticks == 4 and loop.holding_reference
+    assert len(r.log.messages("warning", "/reference does not cover t = 2.500000 s")) == 1  # said once
+    assert loop.report()[:2] == (WARN, "/reference lapsed: holding its last point")
 
 
 def test_realtime_waits_for_the_first_window_then_ticks_on_its_arrival(rig, window_raw):

@@ -28,7 +28,7 @@ pytestmark = pytest.mark.timeout(240)
 
 CONFIG = Path("config/default.yaml").resolve()
 DURATION = 20.0
-ZERO_EFFORT_EVENTS = ("stale_state", "invalid_state", "reference_not_covering")
+ZERO_EFFORT_EVENTS = ("stale_state", "invalid_state", "reference_hold")  # (a held reference: the window lapsed)
 
 
 def test_realtime_1khz_with_a_busy_background_process(tmp_path, private_domain):

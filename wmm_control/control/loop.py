@@ -12,7 +12,8 @@ comes in as serialized messages (:mod:`wmm_control.wire`) with their DDS publica
   state that cannot be used from the partner is answered with zero effort; a re-offer of the state answered
   last gets the same answer again; a state the preview window does not cover waits for a window that does;
 - **realtime** (:meth:`on_timer`, at ``rate_hz`` of the host's timer): the law on the newest state, or zero
-  effort when that state is older than ``state_timeout``, invalid, or not covered by the window; nothing is
+  effort when that state is older than ``state_timeout`` or invalid; past a lapsed window the law holds the
+  window's nearest end with zero velocity (``reference_hold``, a WARN: never zero effort); nothing is
   published before the first tick (the realtime sim waits for that answer to t = 0 before it steps).
 - **The end of a run** (:meth:`end_run`, on the sim's end-of-run announcement): nothing more is published for
   that run (a command after it would serve no sim and spoil the totals the controller announces); the next
@@ -139,6 +140,7 @@ class ControlLoop:
         self.law_failure_signal = ""  # the first non-finite signal of the latest one
         self.first_law_failure = ""  # ... of the first one
         self.stale = False
+        self.holding_reference = False  # realtime: the window lapsed, its nearest end is held (on_timer)
         self.behind = 0  # realtime: ticks on a state more than BEHIND_PERIODS old (since start)
         self.lag_max_ns = 0  # realtime: the largest such lag in the current report window
         self._behind0 = self._skipped0 = self._ticks0 = 0  # counts at the last report
@@ -409,7 +411,8 @@ class ControlLoop:
         self._tick(t_ns, ref)
 
     def on_timer(self, now_ns: int) -> None:
-        """Realtime: the law at rate_hz on the newest state, or zero effort (stale / invalid / no window);
+        """Realtime: the law at rate_hz on the newest state, or zero effort (stale / invalid state); a window that
+        does not cover the state: its nearest end held with zero velocity;
         ``now_ns`` is the tick's time (sim time, or the node clock)."""
         if self.state_ns is None or self.holding:
             return  # nothing received yet (the sim's watchdog holds zero effort), or the run is over
@@ -428,11 +431,22 @@ class ControlLoop:
                     self.events.add("reference_first_wait")
                 self.pending_ns = t_ns
                 return
-            n = self.events.add("reference_not_covering")
-            if log_due(n):
-                self.log.error(f"/reference does not cover t = {t_ns * 1e-9:.6f} s: zero effort ({n} times so far)")
-            self._answer(t_ns, None)
+            # a lapsed window (the reference node starved, stopped or gone): hold its nearest end with zero
+            # velocity and keep the law running (zero effort stays the answer to a missing *state* only)
+            n = self.events.add("reference_hold")
+            if not self.holding_reference:
+                self.holding_reference = True
+                self.log.warning(f"/reference does not cover t = {t_ns * 1e-9:.6f} s (window "
+                                 f"{self.window.start_ns * 1e-9:.3f}–{self.window.end_ns * 1e-9:.3f} s): holding its "
+                                 f"{'first' if t_ns < self.window.start_ns else 'last'} point with zero velocity "
+                                 f"({n} ticks held so far)")
+            self.pending_ns = None
+            self._tick(t_ns, self.window.hold(t_ns))
             return
+        if self.holding_reference:
+            self.holding_reference = False
+            self.log.info(f"/reference covers t = {t_ns * 1e-9:.6f} s again: tracking it "
+                          f"({self.events['reference_hold']} ticks held so far)")
         self.pending_ns = None
         if self.count_behind and now_ns - t_ns > BEHIND_PERIODS * self.period_ns:
             self.behind += 1
@@ -475,6 +489,8 @@ class ControlLoop:
             level, message = WARN, "waiting for /reference"
         elif stale:
             level, message = WARN, "stale state: zero effort"
+        elif self.holding_reference:
+            level, message = WARN, "/reference lapsed: holding its last point"
         elif behind > 0.10:
             level, message = ERROR, f"behind: {behind:.0%} of the ticks on an old state"
         elif behind > 0.01:

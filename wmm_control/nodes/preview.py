@@ -61,6 +61,13 @@ class PreviewWindow:
         """Whether t lies in [first sample, last sample]."""
         return self.start_ns <= t_ns <= self.end_ns
 
+    def hold(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The point held at a t the window does not cover: its nearest end's y_d with ẏ_d = ÿ_d = 0 (the robot is
+        asked to stop there; zero effort is not a safe state for a moving mobile manipulator)."""
+        y = self.Y[0] if t_ns < self.start_ns else self.Y[-1]
+        zero = np.zeros_like(y)
+        return y.copy(), zero, zero.copy()
+
     def sample(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(y_d, ẏ_d, ÿ_d) at t, or None when the window does not cover t."""
         if not self.start_ns <= t_ns <= self.end_ns:

@@ -150,12 +150,8 @@ def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None,
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
 
-    # Ctrl-C is the demo's to handle (KeyboardInterrupt: stop the stack, exit 130). With rclpy's own handler a
-    # SIGINT shut the context down first, and spin_once raised ExternalShutdownException: a traceback and exit 1
-    # in about half the runs (test_demo's Ctrl-C test, under load).
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init()  # (rclpy's SIGINT/SIGTERM handler: either signal shuts the context down, and ends the watch)
     node = rclpy.create_node("wmm_demo", namespace=namespace or None)
     bar = _Progress(total_s, progress)
 
@@ -169,7 +165,17 @@ def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None,
     problem = ""
     try:
         while nodes["sim_node"].alive():
-            rclpy.spin_once(node, timeout_sec=0.2)
+            try:
+                if not rclpy.ok():
+                    raise RuntimeError("the context was shut down")
+                rclpy.spin_once(node, timeout_sec=0.2)
+            except Exception:  # noqa: BLE001 - re-raised unless rclpy's signal handler caused it
+                if rclpy.ok():
+                    raise
+                # a SIGINT or SIGTERM shut the context down (rclpy's handler) before its KeyboardInterrupt came:
+                # spin_once raised ExternalShutdownException or an RCLError. The same Ctrl-C: stop the stack,
+                # exit 130 (it was a traceback and exit 1: test_demo's Ctrl-C test under load)
+                raise KeyboardInterrupt from None
             dead = [n for n in ("recorder_node", "controller_node", "reference_node")
                     if n in nodes and not nodes[n].alive()]
             # (the recorder ends once it holds the announced run, possibly while the sim still waits for the
@@ -187,7 +193,8 @@ def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None,
                 problem = f"{nodes['sim_node'].name} exited with code {nodes['sim_node'].returncode}"
     finally:
         bar.close()
-        node.destroy_node()
+        if rclpy.ok():  # (after a signal the context is gone, and the node with it)
+            node.destroy_node()
         rclpy.try_shutdown()
     return problem
 

@@ -792,3 +792,22 @@ def test_realtime_not_held_is_a_warn_or_error_with_the_measured_rate_and_the_run
     held = st_.run_steps_per_s()
     assert held is not None and abs(held - st_.k / (r.clock() - st_.t_run0)) < 1.0 and held < nominal
     assert rig("lockstep").stepper.run_steps_per_s() is None
+
+
+def test_a_watchdog_applying_zero_effort_outranks_a_rate_warn_but_not_a_rate_error(rig):
+    """The actuators getting zero effort is what the report must say first; a rate below RATE_ERROR still wins
+    (a loaded machine: "realtime not held: 981 of 1000" hid the watchdog from test_nodes_realtime)."""
+    r = _running_realtime(rig)
+    r.clock.tick = 0.0
+    st_ = r.stepper
+    nominal = 1e9 / r.dt
+    r.clock.advance(1.0)  # the newest command is now 1 s old
+    st_.command_timeout = 0.05
+    st_.report(r.clock())  # (marks the first window)
+    for steps, level, says in ((0.95 * nominal, WARN, "watchdog"), (0.812 * nominal, ERROR, "realtime not held")):
+        for _ in range(int(steps)):
+            st_.on_deadline()
+        assert st_.watchdog_active
+        r.clock.advance(1.0)
+        lv, message, _ = st_.report(r.clock())
+        assert lv == level and message.startswith(says), (steps, message)

@@ -600,7 +600,10 @@ class SimStepper:
             level, message = ERROR, takeover
         elif foreign:
             level, message = ERROR, foreign
-        elif rate is not None and rate < RATE_WARN * nominal:
+        elif rate is not None and rate < RATE_WARN * nominal and not (self.watchdog_active
+                                                                      and rate >= RATE_ERROR * nominal):
+            # (a watchdog applying zero effort outranks a rate WARN: it is what the actuators get; an ERROR
+            # rate still comes first)
             level = ERROR if rate < RATE_ERROR * nominal else WARN
             message = f"realtime not held: {rate:.0f} of {nominal:g} steps/s"
         elif self.waiting_for:

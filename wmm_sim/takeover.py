@@ -27,7 +27,7 @@ answers only some states, fewer than ``CONTEST_STEPS`` close together.
 
 from __future__ import annotations
 
-from collections import deque
+from collections import OrderedDict, deque
 
 __all__ = ["TakeoverWatch", "CONTEST_STEPS", "CONTEST_GAP", "FOREIGN_REPORTS", "FOREIGN_RATE_MIN"]
 
@@ -55,7 +55,10 @@ class TakeoverWatch:
         self.changes = 0  # partner changes found (contests + jumps)
         self.line = ""  # the last one, in words ('' = none)
         self.foreign_total = 0
-        self._anchors: dict[int, list[int]] = {}  # distance → [last step, distinct steps, first step]
+        # distance → [last step, distinct steps, first step], least recently seen first: a flood brings a new
+        # distance per message, so forgetting the oldest must be O(1) (a min() over 256 per message made the
+        # lockstep sim 10,000 × 256 steps slower through test_rogue's burst: its controller fell silent for 2 s)
+        self._anchors: OrderedDict[int, list[int]] = OrderedDict()
         self._jump_step: int | None = None  # the sim step of the last jump found
         self._active: int | None = None  # the distance of the contest in progress
         self._active_last = 0  # the sim step of its latest foreign command
@@ -79,10 +82,10 @@ class TakeoverWatch:
         anchor = next((a for a in (d, d - 1, d + 1) if a in self._anchors), None)
         if anchor is None:
             if len(self._anchors) >= MAX_ANCHORS:
-                oldest = min(self._anchors, key=lambda a: self._anchors[a][0])
-                del self._anchors[oldest]
+                self._anchors.popitem(last=False)
             self._anchors[d] = [step, 1, step]
             return False
+        self._anchors.move_to_end(anchor)
         entry = self._anchors[anchor]
         if step == entry[0]:
             return False  # the same step (a re-offer answered again, a burst): not a new sign

@@ -810,4 +810,4 @@ def test_a_watchdog_applying_zero_effort_outranks_a_rate_warn_but_not_a_rate_err
         assert st_.watchdog_active
         r.clock.advance(1.0)
         lv, message, _ = st_.report(r.clock())
-        assert lv == level and message.startswith(says), (steps, message)
+        assert lv == level and message.startswith(says) and "watchdog" in message, (steps, message)

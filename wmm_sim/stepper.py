@@ -606,6 +606,8 @@ class SimStepper:
             # rate still comes first)
             level = ERROR if rate < RATE_ERROR * nominal else WARN
             message = f"realtime not held: {rate:.0f} of {nominal:g} steps/s"
+            if self.watchdog_active:  # (both: the rate first, and what the actuators get)
+                message += "; watchdog: no fresh command, zero effort"
         elif self.waiting_for:
             level, message = WARN, f"waiting for {self.waiting_for}"
         elif waited > STALL_REPORT_S and not self.paused:

@@ -281,3 +281,43 @@ def test_loss_is_exactly_published_minus_recorded_at_any_gap(recorder, tmp_path)
         assert lost.get(topic, 0) == published[topic] - len(msgs.get(topic, [])) == steps - len(msgs.get(topic, [])), topic
     assert "INCOMPLETE" in node.finish_reason and f"/joint_states {steps - len(kept)} of {steps}" in node.incomplete
     assert json.loads(custom["wmm.end_of_run"])["missing"] == node.incomplete
+
+
+def test_a_reset_whose_first_state_comes_before_its_clock_is_complete_in_its_own_bag(recorder, tmp_path):
+    """~/reset: the run's t = 0 state may arrive before the /clock that starts the run (DDS delivers each topic
+    on its own reader). That state is the new run's: its bag (bag_run2) holds it and counts it, and the announced
+    totals (numbered from the sim's start) minus the messages of the run before give exactly what it holds, with
+    nothing lost (a base taken after that state was counted made the new bag 'INCOMPLETE: /joint_states 706 of
+    2706' in CI)."""
+    node = recorder()
+    before, after = 7, 12
+
+    def msgs(k, seq, t_ns, src, order=("/clock", "/joint_states", "/wmm_controller/joint_commands",
+                                       "/wmm_controller/internals")):
+        for topic in order:
+            data = clock(t_ns) if topic == "/clock" else js(t_ns, frame=f"{seq:020d}")
+            node.on_message(topic, data, info(src + {"/clock": 0, "/joint_states": 10, "/wmm_controller/internals": 40}.get(topic, 30), seq))
+
+    for k in range(before):
+        msgs(k, k + 1, k * DT_NS, 1_000 * (k + 1))
+    # the reset: the state of t = 0 (numbered before + 1) is taken before the /clock of t = 0
+    msgs(0, before + 1, 0, 1_000 * (before + 1), order=("/joint_states", "/clock", "/wmm_controller/joint_commands",
+                                                          "/wmm_controller/internals"))
+    assert node.bag.path == tmp_path / "bag_run2"
+    for k in range(1, after):
+        msgs(k, before + 1 + k, k * DT_NS, 1_000 * (before + 1 + k))
+    total = before + after
+    end = EndOfRun("lockstep", "finished", (after - 1) * DT_NS, {"/clock": total, "/joint_states": total})
+    node.on_message("/diagnostics", end_of_run(end, after * DT_NS), info(10_000_000))
+    ctrl = EndOfRun("lockstep", "finished", (after - 1) * DT_NS, {"/wmm_controller/joint_commands": total,
+                                                                  "/wmm_controller/internals": total})
+    node.on_message("/diagnostics", end_of_run(ctrl, after * DT_NS, CONTROLLER_END_STATUS), info(20_000_000))
+    assert node.missing() == {}
+    node.finish()
+    assert node.incomplete == "", node.incomplete
+    custom = read_metadata(tmp_path / "bag_run2")["custom_data"]
+    assert json.loads(custom["wmm.lost"]) == {}
+    assert json.loads(custom["wmm.published"])["/joint_states"] == after
+    second = independent_read(tmp_path / "bag_run2")
+    assert [t for t, _ in second["/joint_states"]] == [k * DT_NS for k in range(after)]
+    assert [t for t, _ in independent_read(tmp_path / "bag")["/joint_states"]] == [k * DT_NS for k in range(before)]

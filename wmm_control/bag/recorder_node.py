@@ -454,6 +454,10 @@ class RecorderNode(Node):
             base.update({t: 0 for t in _SIM_STREAMS})
         seq = info.get("publication_sequence_number")
         base[CLOCK_ABS] = seq - 1 if seq is not None else 0  # (this /clock, the run's first, was counted already)
+        for conn, *_, c_seq in carried:  # the next run's messages taken before its /clock: the old tracks counted
+            topic = self._canon[conn.topic]  # them, but they are this run's (its t = 0 state, say)
+            if c_seq is not None and topic in base:
+                base[topic] = min(base[topic], c_seq - 1)
         previous = self.bag.path
         self.bag = BagWriter(nxt, storage=self.p["storage"], compression=self.p["compression"],
                              min_free_mb=self.p["min_free_mb"], chunk_s=self.p["chunk_s"])

@@ -106,8 +106,11 @@ def test_seq_tracks_count_gaps_per_writer_only():
     assert [g for _, g in got] == [0, 0, 0, 0, 0, 0, 2, 0, 2, 0] and t.lost == 4
     assert [p for p, _ in got] == [True, True, False, True, False, False, True, False, False, True]
     assert t.partner_last == 506
+    first = t.partner_id
     assert t.add(8, 5.0) == (True, 0)  # the partner silent > 1 s: the other writer is the partner now
-    assert t.pairings == 2
+    assert t.pairings == 2 and t.partner_id == t.track_id != first
+    assert t.ending_at(506) == first and t.last_of(first) == 506 and t.ending_at(8) == t.partner_id
+    assert t.ending_at(9) is None and t.last_of(first + 100) is None
 
 
 def test_second_publisher_is_not_a_loss_and_real_gaps_are(recorder, tmp_path):
@@ -321,3 +324,46 @@ def test_a_reset_whose_first_state_comes_before_its_clock_is_complete_in_its_own
     second = independent_read(tmp_path / "bag_run2")
     assert [t for t, _ in second["/joint_states"]] == [k * DT_NS for k in range(after)]
     assert [t for t, _ in independent_read(tmp_path / "bag")["/joint_states"]] == [k * DT_NS for k in range(before)]
+
+
+def test_a_controller_silent_through_a_rogues_burst_is_still_the_one_counted(recorder, tmp_path, monkeypatch):
+    """Lockstep, a rogue floods the command topic: while the sim works through its burst the controller is
+    silent for over PARTNER_TIMEOUT_S, and the partner moves to the rogue's (busy) track. The announced total
+    is the controller's: the recorder counts the writer whose numbering reached it, so nothing is lost (the
+    partner's count made test_rogue's bag 'INCOMPLETE: /wmm_controller/joint_commands 3400 of 6000')."""
+    import types
+
+    from wmm_control.bag import recorder_node
+
+    now = [0.0]
+    monkeypatch.setattr(recorder_node, "time", types.SimpleNamespace(
+        monotonic=lambda: now[0], time_ns=recorder_node.time.time_ns))
+    node = recorder()
+    steps, burst_at, rogue = 40, 15, 0
+    for k in range(steps):
+        src = 1_000_000 * (k + 1)
+        node.on_message("/clock", clock(k * DT_NS), info(src, k + 1))
+        node.on_message("/joint_states", js(k * DT_NS), info(src + 10, k + 1))
+        if k == burst_at:  # the burst: the controller says nothing for 3 s (the sim is busy)
+            for _ in range(200):
+                rogue += 1
+                node.on_message("/wmm_controller/joint_commands", js(k * DT_NS, frame="1"), info(src + 20, rogue))
+            now[0] += 3.0
+            rogue += 1
+            node.on_message("/wmm_controller/joint_commands", js(k * DT_NS, frame="1"), info(src + 25, rogue))
+        node.on_message("/wmm_controller/joint_commands", js(k * DT_NS, frame=f"{k + 1:020d}"), info(src + 30, k + 1))
+        node.on_message("/wmm_controller/internals", js(k * DT_NS), info(src + 40, k + 1))
+        now[0] += 0.001
+    end = EndOfRun("lockstep", "finished", (steps - 1) * DT_NS, {"/clock": steps, "/joint_states": steps})
+    node.on_message("/diagnostics", end_of_run(end, steps * DT_NS), info(100_000_000))
+    ctrl = EndOfRun("lockstep", "finished", (steps - 1) * DT_NS, {"/wmm_controller/joint_commands": steps,
+                                                                  "/wmm_controller/internals": steps})
+    node.on_message("/diagnostics", end_of_run(ctrl, steps * DT_NS, CONTROLLER_END_STATUS), info(200_000_000))
+    assert node._tracks["/wmm_controller/joint_commands"].pairings == 2  # (the partner did move to the rogue)
+    assert node.missing() == {}
+    node.finish()
+    assert node.incomplete == "", node.incomplete
+    custom = read_metadata(tmp_path / "bag")["custom_data"]
+    assert json.loads(custom["wmm.lost"]) == {}
+    assert json.loads(custom["wmm.kept"])["/wmm_controller/joint_commands"] == steps
+    assert len(independent_read(tmp_path / "bag")["/wmm_controller/joint_commands"]) == steps + rogue

@@ -302,11 +302,27 @@ class SeqTracks:
         self.lost = 0
         self.partner: list | None = None
         self.pairings = 0
+        self.track_id = 0  # the track of the last message added (its writer)
 
     @property
     def partner_last(self) -> int | None:
         """The partner's last sequence number (None before the first message)."""
         return None if self.partner is None else self.partner[0]
+
+    @property
+    def partner_id(self) -> int | None:
+        """The partner's track id (None before the first message)."""
+        return None if self.partner is None else self.partner[2]
+
+    def last_of(self, track_id: int) -> int | None:
+        """The last sequence number of the track ``track_id`` (None: no such track, or it was dropped)."""
+        return next((t[0] for t in self._tracks if t[2] == track_id), None)
+
+    def ending_at(self, seq: int) -> int | None:
+        """The track whose last number is ``seq`` (the partner's if it is one of them; None: none is)."""
+        if self.partner is not None and self.partner[0] == seq:
+            return self.partner[2]
+        return next((t[2] for t in self._tracks if t[0] == seq), None)
 
     def add(self, seq: int, now_s: float = 0.0) -> tuple[bool, int]:
         """Account for the message numbered ``seq``: (whether it is the partner's, samples lost just before it)."""
@@ -331,4 +347,5 @@ class SeqTracks:
             self.pairings += 1
         best[0], best[1], best[3] = seq, self._use, now_s
         self.lost += gap
+        self.track_id = best[2]
         return best is self.partner, gap

@@ -235,8 +235,8 @@ class RecorderNode(Node):
         self.dropped: dict[str, int] = {}  # no sim time known to place them (a late joiner's first messages)
         self.end: EndOfRun | None = None  # the sim's end-of-run announcement
         self.ctrl_end: EndOfRun | None = None  # the controller's (its totals)
-        self.kept: dict[str, int] = {}  # per checked stream, the partner's messages in the bag
-        self.arrived: dict[str, int] = {}  # ... and those received (kept, or refused / dropped / unwritten)
+        # per checked stream and writer (its SeqTracks track id), the messages in the bag: :attr:`kept`
+        self._tallies: dict[str, dict[int, int]] = {}
         self.published: dict[str, int] = {}  # the announced totals (sim and controller), at the end
         self._end_s = 0.0  # when it came [s, monotonic]
         self._progress = (self.received if hasattr(self, "received") else 0, 0.0)  # (received, when): the end wait
@@ -325,27 +325,24 @@ class RecorderNode(Node):
             conn = self.bag.add_topic(fqn, self._types[topic], offered_qos=offered)
         return conn
 
-    def _track(self, topic: str, info: dict) -> bool | None:
-        """Count each writer's sequence gaps (losses, protocol.SeqTracks) and the partner's messages. True: the
-        partner's (counted in :attr:`kept` once written); False: recorded, not counted (another writer on a
-        command topic, a topic without numbering); None: another writer than the experiment's on one of its own
-        streams (not recorded, counted in custom_data['wmm.foreign'])."""
+    def _track(self, topic: str, info: dict) -> int | None | bool:
+        """Count each writer's sequence gaps (losses, protocol.SeqTracks). An int: the writer's track, under
+        which the message is counted once written (:attr:`kept`: the partner's, or the writer that reached the
+        announced total); None: recorded, not counted (a topic without numbering); False: another writer than
+        the experiment's on one of its own streams (not recorded, counted in custom_data['wmm.foreign'])."""
         seq = info.get("publication_sequence_number")
         if seq is None or topic not in _SEQ_CHECKED:
-            return False
+            return None
         tracks = self._tracks.get(topic)
         if tracks is None:
             tracks = self._tracks[topic] = SeqTracks(max_gap=PARTNER_WINDOW, timeout_s=PARTNER_TIMEOUT_S)
         pairings = tracks.pairings
         partner, gap = tracks.add(seq, time.monotonic())
-        if tracks.pairings != pairings:  # a new partner (a restarted node): its own count
-            self.kept[topic] = self.arrived[topic] = 0
+        if tracks.pairings != pairings:  # a new partner (a restarted node): its own count (its track's)
             if topic == CLOCK_ABS:
                 self._clock_pairings += 1
             if seq <= self._base.get(topic, 0):
                 self._base[topic] = 0  # a new writer, numbering from 1: nothing of it came before this run
-        if partner:
-            self.arrived[topic] = self.arrived.get(topic, 0) + 1
         if gap:
             self.lost[topic] = self.lost.get(topic, 0) + gap
             n = self._gaps[topic] = self._gaps.get(topic, 0) + 1
@@ -358,8 +355,9 @@ class RecorderNode(Node):
             n = self.foreign[topic] = self.foreign.get(topic, 0) + 1
             if n & (n - 1) == 0:
                 self.get_logger().warning(f"{topic}: a message of another publisher ({n} so far)")
-            return None if topic in _PARTNERED else False
-        return True
+            if topic in _PARTNERED:
+                return False
+        return tracks.track_id
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
         """One received message: stamp it on sim time, store it (a /clock message also advances the timeline)."""
@@ -376,7 +374,7 @@ class RecorderNode(Node):
                 self._base[topic] = max(self._base[topic], seq)
             return
         counted = self._track(topic, info)
-        if counted is None:
+        if counted is False:
             return
         if topic == CLOCK_ABS:
             t = read_clock_ns(data)
@@ -405,15 +403,41 @@ class RecorderNode(Node):
         seq = info.get("publication_sequence_number")
         self._write(self.stamper.stamp(src, (self._connection(topic), data, stamp, counted, src, seq)))
 
-    def _take_clock(self, src: int, t: int, data: bytes, counted: bool) -> None:
+    def _take_clock(self, src: int, t: int, data: bytes, counted: int | None) -> None:
         """A /clock of this run: the timeline moves on, the messages it resolves are written."""
         resolved = self.stamper.clock(src, t)
         self._clock_rx = time.monotonic()
         if CLOCK_ABS in self._record:
             self.bag.write(self._connection(CLOCK_ABS), t, data)
-            if counted and not self.bag.failure:
-                self.kept[CLOCK_ABS] = self.kept.get(CLOCK_ABS, 0) + 1
+            self._tally(CLOCK_ABS, counted)
         self._write(resolved)
+
+    def _tally(self, topic: str, track: int | None) -> None:
+        """One message of the writer ``track`` (None: not counted) is in the bag."""
+        if track is not None and not self.bag.failure:
+            per = self._tallies.setdefault(topic, {})
+            per[track] = per.get(track, 0) + 1
+
+    def _writer(self, topic: str) -> int | None:
+        """The writer whose messages the announced total of ``topic`` counts: the one whose numbering reached
+        it (a lockstep controller silent for over PARTNER_TIMEOUT_S while the sim worked through a rogue's
+        burst left the partner with the rogue), else the partner."""
+        tracks = self._tracks.get(topic)
+        if tracks is None:
+            return None
+        n = self.announced().get(topic)
+        found = tracks.ending_at(n) if n is not None else None
+        return tracks.partner_id if found is None else found
+
+    @property
+    def kept(self) -> dict[str, int]:
+        """Per checked stream, the messages in the bag of the writer the run counts (:meth:`_writer`)."""
+        out = {}
+        for topic, per in self._tallies.items():
+            track = self._writer(topic)
+            if track is not None and track in per:
+                out[topic] = per[track]
+        return out
 
     # -- one run per bag ---------------------------------------------------------------------------------
     def _boundary(self, t_ns: int) -> str:
@@ -475,11 +499,11 @@ class RecorderNode(Node):
             self._store_params()
         self.get_logger().info(f"a new run ({what}): recording to {nxt}")
         counted = self._track(CLOCK_ABS, info)
-        self._take_clock(src, t_ns, data, bool(counted))
+        self._take_clock(src, t_ns, data, counted if counted is not False else None)
         for conn, payload, stamp, _, s_ns, seq in carried:
             topic = self._canon[conn.topic]
             counted = self._track(topic, {"publication_sequence_number": seq})
-            if counted is not None:
+            if counted is not False:
                 self._write(self.stamper.stamp(s_ns, (self._connection(topic), payload, stamp, counted, s_ns, seq)))
 
     def _on_end_of_run(self, data: bytes) -> None:
@@ -527,7 +551,8 @@ class RecorderNode(Node):
         out = {}
         for topic, n in self.announced().items():
             tracks = self._tracks.get(topic)
-            have = (tracks.partner_last if tracks is not None else None) or 0
+            have = ((n if tracks.ending_at(n) is not None else tracks.partner_last) if tracks is not None
+                    else None) or 0
             if have < n:
                 out[topic] = n - have
         end = self.end
@@ -564,9 +589,8 @@ class RecorderNode(Node):
             else:
                 t = stamp if stamp is not None and abs(stamp - t_pub) <= tol else t_pub
             self.bag.write(conn, t, payload)
-            if counted and not self.bag.failure:
-                topic = self._canon[conn.topic]
-                self.kept[topic] = self.kept.get(topic, 0) + 1
+            if counted is not None:
+                self._tally(self._canon[conn.topic], counted)
 
     # -- housekeeping (10 Hz wall timer) --------------------------------------------------------------
     def _tick(self) -> None:

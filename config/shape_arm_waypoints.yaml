@@ -32,7 +32,7 @@
     arm_targets: [0.7853981633974483, 0.7853981633974483]   # theta_d1 = theta_d2 = pi/4
     arm_points: [0.7853981633974483, 0.7853981633974483, 1.0, 0.5, 0.7853981633974483, 0.7853981633974483]
     arm_times: [0.0, 10.0, 20.0]
-    preview_s: 0.5
+    preview_s: 5.0
     preview_dt: 0.01
 /**/wmm_controller:
   ros__parameters:

@@ -31,7 +31,7 @@
     omega: 0.15
     phase0: 1.5707963267948966   # delta = pi/2
     arm_targets: [0.7853981633974483, 0.7853981633974483]   # theta_d1 = theta_d2 = pi/4
-    preview_s: 0.5
+    preview_s: 5.0
     preview_dt: 0.01
 /**/wmm_controller:
   ros__parameters:

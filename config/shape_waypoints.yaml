@@ -28,7 +28,7 @@
     points: [2.0, 0.0, 0.0, 2.0, -2.0, 0.0, 0.0, -2.0, 2.0, 0.0]   # x0, y0, x1, y1, ... [m]
     times: [0.0, 8.0, 16.0, 24.0, 32.0]   # [s], one per point
     arm_targets: [0.7853981633974483, 0.7853981633974483]   # theta_d1 = theta_d2 = pi/4
-    preview_s: 0.5
+    preview_s: 5.0
     preview_dt: 0.01
 /**/wmm_controller:
   ros__parameters:

@@ -183,7 +183,8 @@ REFERENCE = [
     _p("arm_times", FLOATS, [], "time of each arm_points row [s], strictly increasing (read with arm_points only)",
        0.0, 1e6),
     _p("extra_targets", FLOATS, [], "desired values of the γ¹ / φ outputs (empty = 0)", -10.0, 10.0),
-    _pos("preview_s", FLOAT, 0.5, "length of the published preview window [s]", 100.0),
+    _pos("preview_s", FLOAT, 5.0, "the rolling horizon: a window reaches 2·preview_s ahead (10 s), republished "
+         "every preview_s / 2 of sim time (the controller then holds ≥ 1.5·preview_s) [s]", 100.0),
     _p("preview_dt", FLOAT, 0.01, "spacing of preview samples [s]", 1e-4, 10.0),
     _p("model.description", STR, "wmm_2_0.xml", "robot file (MJCF) whose outputs (9) the reference names",
        live=False),

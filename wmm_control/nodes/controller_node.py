@@ -48,13 +48,13 @@ from wmm_control.topics import canonical
 from wmm_control.nodes import qos, rclpy_compat
 from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.nodes.graph import clock_error
-from wmm_control.nodes.reference_msgs import read_reference
+from wmm_control.nodes.reference_msgs import read_reference_raw
 from wmm_control.wire import CommandEncoder, InternalsEncoder, JointCommandEncoder, StateDecoder, actuator_order
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
 from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock
 from wmm_control.nodes.spin import HotCallbackGroup, run_main, set_realtime_priority
 from wmm_control.params import SCHEMAS
-from wmm_control.protocol import CONTROLLER_END_STATUS, END_OF_RUN_STATUS, EndOfRun, Reason
+from wmm_control.protocol import CONTROLLER_END_STATUS, END_OF_RUN_STATUS, EndOfRun
 
 __all__ = ["ControllerNode", "main"]
 
@@ -183,11 +183,7 @@ class ControllerNode(Node):
     law_failures = property(lambda self: self.loop.law_failures)
 
     def _read_reference(self, raw: bytes):
-        try:
-            msg = deserialize_message(raw, JointTrajectory)
-        except Exception:  # noqa: BLE001 - rclpy raises a bare RuntimeError / TypeError on bad bytes
-            return None, Reason.REFERENCE_MALFORMED
-        return read_reference(msg, self.outputs)
+        return read_reference_raw(raw, self.outputs)
 
     def _now_ns(self) -> int:
         timer = self._sim_timer

@@ -18,7 +18,7 @@ from wmm_control.nodes.reference_msgs import read_reference, reference_message
 from wmm_control.wire import (CommandDecoder, CommandEncoder, InternalsEncoder, JointCommandDecoder,
                               JointCommandEncoder, StateDecoder, StateEncoder, actuator_order, internal_names,
                               joint_names)
-from wmm_control.nodes.preview import PreviewWindow, hermite5
+from wmm_control.reference.preview import PreviewWindow, hermite5
 from wmm_control.errors import ConfigError
 
 pytestmark = pytest.mark.timeout(60)

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from wmm_control.nodes.reference_msgs import read_reference, read_reference_raw, reference_message
+from wmm_control.nodes.reference_msgs import read_reference, reference_message
+from wmm_control.reference.preview import read_reference_raw
 from wmm_control.wire.errors import CdrError
 from wmm_control.wire.trajectory import read_joint_trajectory
 

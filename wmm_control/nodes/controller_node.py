@@ -48,7 +48,7 @@ from wmm_control.topics import canonical
 from wmm_control.nodes import qos, rclpy_compat
 from wmm_control.nodes.diagnostics import diagnostic_array
 from wmm_control.nodes.graph import clock_error
-from wmm_control.nodes.reference_msgs import read_reference_raw
+from wmm_control.reference.preview import read_reference_raw
 from wmm_control.wire import CommandEncoder, InternalsEncoder, JointCommandEncoder, StateDecoder, actuator_order
 from wmm_control.nodes.ros_params import LiveParams, default_use_sim_time
 from wmm_control.nodes.slow_clock import SimTimeTimer, StateClock

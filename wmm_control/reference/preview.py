@@ -1,6 +1,7 @@
 r"""A preview window of the reference: samples (t_i, y_d, ẏ_d, ÿ_d) and their exact or interpolated value.
 
-ROS-free: the controller node fills it from a trajectory_msgs/JointTrajectory; tests use it directly.
+ROS-free: the controller node fills it from a serialized trajectory_msgs/JointTrajectory (:func:`read_reference_raw`),
+the bag analysis from the recorded /reference; tests use it directly.
 Times are integer nanoseconds (what the messages carry), so a tick that falls on a sample reads that
 sample exactly (the default preview_dt divides the control period's grid). Between samples the window is
 the quintic Hermite interpolant of positions, velocities and accelerations at both ends, exact for
@@ -18,7 +19,11 @@ from bisect import bisect_right
 
 import numpy as np
 
-__all__ = ["PreviewWindow", "hermite5"]
+from wmm_control.protocol import NS, Reason, stamp_ok
+from wmm_control.wire.errors import CdrError
+from wmm_control.wire.trajectory import JointTrajectoryData, read_joint_trajectory
+
+__all__ = ["PreviewWindow", "hermite5", "read_reference_raw", "window_of"]
 
 
 def _basis(s: float) -> np.ndarray:
@@ -84,3 +89,40 @@ class PreviewWindow:
                                     self.Ydd[i + 1])
         out = _basis((t_ns - t0) / (t1 - t0)) @ self._C
         return out[0], out[1] / h, out[2] / (h * h)
+
+
+def read_reference_raw(raw: bytes, names: list[str]) -> tuple[PreviewWindow | None, str | None]:
+    """The window of a serialized JointTrajectory for the outputs ``names`` (:mod:`wmm_control.wire.trajectory`:
+    no rclpy object per point; a 10 s horizon in ~7 ms), or (None, reason)."""
+    try:
+        data = read_joint_trajectory(raw)
+    except CdrError:
+        return None, Reason.REFERENCE_MALFORMED
+    return window_of(data, names)
+
+
+def window_of(data: JointTrajectoryData, names: list[str]) -> tuple[PreviewWindow | None, str | None]:
+    """The preview window a decoded JointTrajectory holds for the outputs ``names``, or (None, reason)."""
+    jn = data.names
+    if sorted(jn) != sorted(names) or len(jn) != len(names):
+        return None, Reason.REFERENCE_WRONG_NAMES
+    perm = [jn.index(nm) for nm in names]
+    if not data.times:
+        return None, Reason.REFERENCE_EMPTY
+    k = len(jn)
+    if not stamp_ok(*data.stamp):
+        return None, Reason.BAD_STAMP
+    start = data.stamp[0] * NS + data.stamp[1]
+    t_ns = []
+    for (sec, nsec), y, v, a in zip(data.times, data.positions, data.velocities, data.accelerations):
+        if len(y) != k or len(v) != k or len(a) != k or not stamp_ok(sec, nsec):
+            return None, Reason.REFERENCE_MALFORMED
+        t_ns.append(start + sec * NS + nsec)
+    Y, Yd, Ydd = (np.array(r, dtype=float).reshape(len(t_ns), k)[:, perm]
+                  for r in (data.positions, data.velocities, data.accelerations))
+    if not (np.all(np.isfinite(Y)) and np.all(np.isfinite(Yd)) and np.all(np.isfinite(Ydd))):
+        return None, Reason.REFERENCE_NONFINITE
+    try:
+        return PreviewWindow(t_ns, Y, Yd, Ydd), None
+    except ValueError:
+        return None, Reason.REFERENCE_MALFORMED

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
 
 from wmm_control.bag.writer import CUSTOM_DATA_FILE, BagWriter
 from wmm_control.protocol import END_OF_RUN_STATUS
@@ -165,14 +166,25 @@ class Expected:
     complete: bool  # the last /clock, or the last state of the run + dt, reaches the duration
     sim_time_s: float
     recorder_lost: int = 0  # the messages of the run the recorder counted as not recorded (custom_data wmm.lost)
+    law_coverage: float = 1.0  # the states with a non-zero answer of their own stamp (bag.scoring.law_coverage)
+
+
+_TS = get_typestore(Stores.ROS2_JAZZY)
+_ANSWERS = ("/wmm_controller/joint_commands", "/wmm_sim/applied")
 
 
 def expected(bag: Path, rec: Recording) -> Expected:
     times: dict[str, list[int]] = {}
+    law: set[int] = set()  # stamps of a non-zero command, or of a step the sim applied its own answer on (rosbags)
     try:
         with Reader(bag) as reader:
-            for conn, t_ns, _ in reader.messages():
+            for conn, t_ns, raw in reader.messages():
                 times.setdefault(conn.topic, []).append(int(t_ns))
+                if conn.topic in _ANSWERS:
+                    msg = _TS.deserialize_cdr(raw, conn.msgtype)
+                    own = conn.topic != "/wmm_sim/applied" or msg.header.frame_id == "answer"
+                    if own and np.any(np.asarray(msg.effort) != 0.0):
+                        law.add(msg.header.stamp.sec * NS + msg.header.stamp.nanosec)
     except Exception:  # noqa: BLE001 - whatever rosbags raises: the bag is not readable
         return Expected(False, False, False, 0.0)
     custom = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"].get("custom_data")
@@ -183,7 +195,8 @@ def expected(bag: Path, rec: Recording) -> Expected:
     analysable = bool(states and ticks and max(states) >= min(ticks))
     reached = max(times.get("/clock", []) + states, default=None)
     sim_ns = reached + rec.dt_ns if reached is not None else 0
-    return Expected(True, analysable, sim_ns >= end, sim_ns / NS, lost)
+    distinct = set(states)
+    return Expected(True, analysable, sim_ns >= end, sim_ns / NS, lost, len(distinct & law) / max(len(distinct), 1))
 
 
 def describe(d: Damage) -> str:

@@ -19,6 +19,9 @@ from partial_bags import json_values
 from wmm_control.bag.alignment import align
 from wmm_control.bag.analysis import load_run
 from wmm_control.cli import main as wmm
+from wmm_control.model.kinematics import OutputMap
+from wmm_control.model.loaded import load_robot
+from wmm_control.reference import make_trajectory
 from wmm_control.scenario import load_scenario
 
 WMM = str(Path(sys.executable).parent / "wmm")
@@ -91,11 +94,18 @@ def test_realtime_bag_exit_0_with_the_loop_counts(tmp_path):
     is the newest received before it: none at k = 0, 2, 4; the zero answer to 14 at 16 and 18, to 28 at 30),
     5 of 18 states late (0, 2, 8, 16, 20: no answer stamped with them). The
     rows are the 16 states from the first law tick on, 10 ms apart (dt × the sim's decimation), spanning
-    18 slots; the run reached its 0.2 s."""
+    18 slots; the run reached its 0.2 s. The law answered 11 of the 18 states (law_coverage 0.611): below the
+    default 0.9 that is exit 1 with one line saying so (issue 26), exit 0 with --min-law-coverage 0.6."""
     write_realtime_bag(tmp_path / "bag")
     out = tmp_path / "an"
     proc = subprocess.run([WMM, "analyze", str(tmp_path / "bag"), "--out", str(out), "--no-figures"],
                           capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stderr.count("\n") == 1, proc.stderr
+    assert "law coverage 0.611 below 0.9: the bag shows a law answer for 11 of 18 states" in proc.stderr
+    assert "law coverage 0.611" in proc.stdout and "in 16 states, every one scored" in proc.stdout
+    proc = subprocess.run([WMM, "analyze", str(tmp_path / "bag"), "--out", str(out), "--no-figures",
+                           "--min-law-coverage", "0.6"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     m = json.loads((out / "metrics.json").read_text())
@@ -109,8 +119,11 @@ def test_realtime_bag_exit_0_with_the_loop_counts(tmp_path):
 
 
 def test_realtime_bag_time_series_on_the_state_timeline(tmp_path):
-    """Row by row: t = k·dt of the states; a state the law did not run on holds the tracking signals of the
-    latest earlier tick (the first tick of a state, not the repeated one); the applied torque (no state one
+    """Row by row: t = k·dt of the states; a state the law did not run on holds the law's own signals (ε, z) of
+    the latest earlier tick (the first tick of a state, not the repeated one) and is scored from its state: e =
+    h(q) − y_d(t) with the scenario's trajectory (the bag has no /reference), μ = μ(t) of (18), computed here
+    independently (bag.scoring); on the states the law ran on, e is the controller's (these scripted internals
+    are not h(q) − y_d: the check says so in a note); the applied torque (no state one
     step later records it here) is the command in force, the newest stamped before the state: zero at k = 4,
     the answer to 4 at 6, the second answer to 6 at 8, the answer to the lost state 10 at 12, zero after the
     zero answer to 14, the answer to 18 at 20 and at 22 (past the refused rogue one); the notes name each
@@ -121,23 +134,43 @@ def test_realtime_bag_time_series_on_the_state_timeline(tmp_path):
     assert np.array_equal(r.ts["t"], np.array(rows) * 0.005)
     row = {k: i for i, k in enumerate(rows)}
     e_idx = [INTERNAL_NAMES.index(f"e/{o}") for o in r.outputs]
-    first6 = np.array(internals_positions(6, 0.005))[e_idx]
-    assert np.array_equal(r.ts["e"][row[6]], first6) and np.array_equal(r.ts["e"][row[8]], first6)
-    assert np.array_equal(r.ts["e"][row[16]], np.array(internals_positions(12, 0.005))[e_idx])  # 14: no internals
+    eps_idx = [INTERNAL_NAMES.index(f"eps/{o}") for o in r.outputs]
+    first6 = np.array(internals_positions(6, 0.005))
+    assert np.array_equal(r.ts["e"][row[6]], first6[e_idx])  # the law's tick: its own e
+    assert np.array_equal(r.ts["eps"][row[8]], first6[eps_idx])  # held: ε of the first tick on 6
+    assert np.array_equal(r.ts["eps"][row[16]], np.array(internals_positions(12, 0.005))[eps_idx])  # 14: none
+    scn, robot = r.scenario, load_robot(r.scenario.controller["model.description"])
+    om = OutputMap(robot.description, np.asarray(scn.controller["model.theta_d"], dtype=float))
+    traj = make_trajectory(scn.reference, 0, 2)
+    ctl = scn.controller
+    for k in (8, 14, 16, 20, 28):  # the held rows (14, 28: a zero answer, no internals; 8, 16: skipped; 20: rogue)
+        t = k * 0.005
+        e = om.h(r.ts["q"][row[k]]) - traj.sample(t)[0]
+        mu = (np.array(ctl["ppf.mu0"]) - ctl["ppf.mu_inf"]) * np.exp(-np.array(ctl["ppf.lambda"]) * t) + ctl["ppf.mu_inf"]
+        assert np.allclose(r.ts["e"][row[k]], e, rtol=0, atol=1e-12) and np.allclose(r.ts["mu"][row[k]], mu), k
+        assert not np.array_equal(r.ts["e"][row[k]], r.ts["e"][row[k] - 1]), k  # not held
     tau = {k: r.ts["tau"][row[k]] for k in rows}
     for k, answered in ((6, 4), (8, 7), (12, 10), (14, 12), (20, 18), (22, 18), (28, 26), (32, 30)):
         assert np.array_equal(tau[k], values(answered, 0.005)["tau"]), k
     for k in (4, 16, 18, 30):
         assert not np.any(tau[k]), k
-    assert r.metrics["ppf_violations"] == 0 and r.problem is None
+    assert r.metrics["ppf_violations"] == 0 and r.problem.startswith("law coverage 0.611 below 0.9")
     assert r.notes == [
         "/joint_states: 2 of 18 states before the first law tick: not in the time series",
-        "/wmm_controller/internals: the law did not run on 5 of 18 states: their tracking signals are held from "
-        "the tick before",
+        "/wmm_controller/internals: the law did not run on 5 of 18 states: ε, z, τ_cmd, the weights are held "
+        "from the tick before (y, y_d, e, μ are scored from the state)",
         "/wmm_controller/internals: 1 law ticks on states the bag does not hold: not in the time series",
         "/wmm_controller/joint_commands: 13 commands for 18 states",
         "/wmm_controller/joint_commands: 1 commands the sim refuses (names, length or non-finite effort): ignored",
-        "/joint_states: no state one step after 15 states: their applied torque is the command's"]
+        "/joint_states: no state one step after 15 states: their applied torque is the command's",
+        "/reference: not in the bag: the states the law did not run on are scored against the scenario's "
+        "trajectory",
+        "scoring: 5 of 16 states the law did not run on are scored from their state and the reference in force "
+        "(y = h(q), e = y − y_d, μ(t)); ε and z stay held",
+        "scoring: on 11 states the law ran on, the recomputed e differs from the controller's by up to 0.961 "
+        "(the reference or model in force is not the recorded one?)"]
+    assert (r.metrics["scored_states"], r.metrics["unscored_states"]) == (16, 0)
+    assert r.metrics["law_coverage"] == 11 / 18  # law answers to 4, 6, 12, 18, 22, 26, 30 … 38 (not 14, 28: zero)
     assert ACTUATORS == r.actuators
 
 
@@ -294,7 +327,7 @@ def test_a_bag_without_its_wall_time_has_no_realtime_factor(tmp_path, capsys):
     the wall time is not recorded."""
     write_realtime_bag(tmp_path / "bag")  # (BagScript sets no wmm.wall_s)
     out = tmp_path / "an"
-    code, stdout, err = analyze_cli(capsys, tmp_path / "bag", "--out", out, "--no-figures")
+    code, stdout, err = analyze_cli(capsys, tmp_path / "bag", "--out", out, "--no-figures", "--min-law-coverage", "0")
     assert code == 0, err
     text = (out / "metrics.json").read_text()
     m = json.loads(text, parse_constant=lambda c: pytest.fail(f"metrics.json holds {c}: not JSON"))

@@ -131,12 +131,15 @@ def check(rec, d: Damage, root: Path) -> str:
         assert err.startswith("wmm analyze: error: ") and err.count("\n") == 1, f"{what}\n{err}"
         assert not an.exists()
         return "unreadable (exit 2)" if not exp.readable else "nothing to analyse (exit 2)"
-    assert code == (0 if exp.complete and not exp.recorder_lost else 1), f"{what}: exit {code}, expected {exp}\n{out}{err}"
+    covered = exp.law_coverage >= 0.9
+    assert code == (0 if exp.complete and not exp.recorder_lost and covered else 1), \
+        f"{what}: exit {code}, expected {exp}\n{out}{err}"
     assert len(assembled) == 1
     assert_json_native(assembled[0])
     m = json.loads((an / "metrics.json").read_text())
     assert m["complete"] is exp.complete and m["sim_time_s"] == pytest.approx(exp.sim_time_s), (what, exp, m)
     assert (m["recording_lost"], m["recording_complete"]) == (exp.recorder_lost, not exp.recorder_lost), (what, m)
+    assert m["law_coverage"] == pytest.approx(exp.law_coverage, abs=1e-12), (what, exp, m["law_coverage"])
     assert m == json.loads(json.dumps(assembled[0])), what
     if code == 0:
         assert err == "", f"{what}\n{err}"
@@ -149,6 +152,8 @@ def check(rec, d: Damage, root: Path) -> str:
     if exp.recorder_lost:  # (the recording lost messages: every variant of it says so)
         assert f"recording: INCOMPLETE, {exp.recorder_lost} messages of the run not recorded" in out, out
         assert f"bag INCOMPLETE: {exp.recorder_lost} messages of the run not recorded" in err, err
+    if not covered:
+        assert f"law coverage {m['law_coverage']:.3f} below 0.9" in err, err
     return "incomplete (exit 1)" if not exp.complete else "losses counted (exit 1)"
 
 

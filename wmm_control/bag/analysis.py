@@ -21,6 +21,7 @@ from wmm_control.bag.errors import BagError
 from wmm_control.bag.recording import recording_report
 from wmm_control.bag.figures import comparison_figure, make_figures
 from wmm_control.bag.reader import read_bag
+from wmm_control.bag.scoring import MIN_LAW_COVERAGE, coverage_problem
 from wmm_control.bag.summary import compare_ratios
 from wmm_control.errors import WmmError
 from wmm_control.metrics import compute_metrics, json_native
@@ -161,9 +162,11 @@ def _bag_of(path: Path) -> Path:
     return inner if (inner / "metadata.yaml").is_file() or _holds_bag_files(inner) else path
 
 
-def load_run(path: str | Path, *, config: str | None = None, overrides: list[str] = ()) -> Run:
+def load_run(path: str | Path, *, config: str | None = None, overrides: list[str] = (),
+             min_law_coverage: float = MIN_LAW_COVERAGE) -> Run:
     """A bag folder (metadata.yaml), a folder holding one as bag/ (`wmm demo --out DIR`), a `wmm run` folder
-    (timeseries.npz) or a timeseries.npz file."""
+    (timeseries.npz) or a timeseries.npz file. A bag whose law answered fewer than ``min_law_coverage`` of its
+    states has a :attr:`Run.problem` (bag.scoring.coverage_problem)."""
     path = _bag_of(Path(path))
     if (path / "metadata.yaml").is_file():
         given = load_scenario(config, list(overrides)) if config else None
@@ -173,6 +176,8 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
         rec = recording_report(br.custom)  # the recorder's accounting and the rate held: the same numbers as its log
         problems = [p for p in (_incomplete(br) if not br.complete or _ended_early(br) else None, rec.problem) if p]
         metrics = json_native({**bag_metrics(br, scn), **rec.metrics})
+        problems.append(coverage_problem(metrics, min_law_coverage))
+        problems = [p for p in problems if p]
         return Run(path, "bag", br.name, scn, br.ts, br.outputs, br.actuators, metrics, notes,
                    br.counts, "; ".join(problems) or None, robot=br.robot,
                    integrity="; ".join(p for p in (rec.integrity, _mixed(br)) if p) or None)
@@ -208,7 +213,8 @@ def load_run(path: str | Path, *, config: str | None = None, overrides: list[str
 
 
 def analyze(path: str | Path, out: str | Path, *, compare: str | Path | None = None, config: str | None = None,
-            overrides: list[str] = (), figures: bool = True) -> tuple[Run, list[Path]]:
+            overrides: list[str] = (), figures: bool = True,
+            min_law_coverage: float = MIN_LAW_COVERAGE) -> tuple[Run, list[Path]]:
     """Write ``out``/metrics.json and ``out``/figures/*.png; returns the run and the figure paths.
 
     With ``compare`` (a second bag or run, with the same outputs and actuators), also ``out``/metrics_compare.json
@@ -216,8 +222,8 @@ def analyze(path: str | Path, out: str | Path, *, compare: str | Path | None = N
     also in :attr:`Run.ratios`) and Fig. 10.
     """
     out = Path(out)
-    run = load_run(path, config=config, overrides=overrides)
-    other = load_run(compare, config=None) if compare else None
+    run = load_run(path, config=config, overrides=overrides, min_law_coverage=min_law_coverage)
+    other = load_run(compare, config=None, min_law_coverage=0.0) if compare else None
     if other is not None:
         for names in ("outputs", "actuators"):
             if getattr(run, names) != getattr(other, names):

@@ -231,8 +231,11 @@ class Player:
                 if first is None:
                     first = t_ns
                 target = base + (t_ns - first) * 1e-9 / self.rate
-                while not stop() and target - time.perf_counter() > 2e-4:
-                    time.sleep(min(target - time.perf_counter(), SLEEP_SLICE_S))
+                while not stop():
+                    left = target - time.perf_counter()  # (read once: a second read could be past the target)
+                    if left <= 2e-4:
+                        break
+                    time.sleep(min(left, SLEEP_SLICE_S))
                 if stop():
                     break
                 if self._clock_pub is not None and t_ns != last_clock:

@@ -55,8 +55,9 @@ from wmm_control.errors import ConfigError, WmmError, one_line
 from wmm_control.params import SCHEMAS
 from wmm_control.protocol import Reason
 from wmm_control.scenario import Scenario, flatten, load_scenario, nest
+from wmm_control.reference.preview import read_reference_raw
 from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS,
-                                JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS)
+                                JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS)
 from wmm_control.wire import cdr
 from wmm_control.wire.clock import read_clock_ns
 from wmm_control.wire.internals import suffixes
@@ -247,7 +248,20 @@ def _read_streams(reader: Reader, scn: Scenario, robot) -> Streams:
             st.clock_last_ns = t_ns
     _read_commands(reader, st, scn, robot)
     _read_applied(reader, st)
+    _read_reference(reader, st)
     return st
+
+
+def _read_reference(reader: Reader, st: Streams) -> None:
+    """The recorded /reference windows for the internals' outputs: (bag time = the sim time of publication,
+    window); one that is not a window of those outputs is counted (st.reference_refused), not used."""
+    outputs = suffixes(st.tick_names, "y/")
+    for _, t_ns, raw in _messages(reader, REFERENCE_ABS):
+        window, reason = read_reference_raw(raw, outputs)
+        if window is None:
+            st.reference_refused += 1
+        else:
+            st.reference.append((int(t_ns), window))
 
 
 def _read_applied(reader: Reader, st: Streams) -> None:

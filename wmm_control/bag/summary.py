@@ -25,12 +25,22 @@ def _unit(name: str) -> str:
     return "m" if name in ("x_R", "y_R") else "rad"
 
 
+def _scored(m: dict) -> str:
+    """What the violations count: samples of `wmm run`; a bag's states, every one scored or how many not."""
+    if "scored_states" not in m:
+        return "samples"
+    unscored = m.get("unscored_states", 0)
+    if not unscored:
+        return f"in {m['scored_states']} states, every one scored"
+    return f"in {m['scored_states']} scored states ({unscored} not scored: no odometry or joints)"
+
+
 def summary_table(m: dict) -> str:
     """Violations, RMS errors per output, max torque per actuator, saturation and real-time factor; for a bag,
     what the loop did."""
     lines = [f"scenario {m['scenario']} · controller {m['controller']} · plant {m['plant']} · "
              f"{m['duration_s']:.3f} s sim ({m['steps']} steps of {m['dt_s'] * 1e3:g} ms)",
-             f"PPF violations: {m['ppf_violations']} samples (min margin {m['ppf_min_margin']:.3f}; 0.5 = centred)",
+             f"PPF violations: {m['ppf_violations']} {_scored(m)} (min margin {m['ppf_min_margin']:.3f}; 0.5 = centred)",
              "",
              f"{'output':<18}{'RMS':>12}{'RMS t<10s':>12}{'RMS steady':>12}{'max|e| steady':>15}"]
     for j, name in enumerate(m["outputs"]):
@@ -50,7 +60,8 @@ def summary_table(m: dict) -> str:
                     + ", ".join(f"{r} {n}" for r, n in sorted(refused.items())) + ")") if refused else ""
         lines.append(f"loop: {m['state_count']} states, {m['law_ticks']} law ticks, {m['command_count']} commands"
                      f"{accepted}; "
-                     f"{m['zero_effort_ticks']} states at zero effort, {100 * m['late_command_fraction']:.1f} % "
+                     + (f"law coverage {m['law_coverage']:.3f}; " if "law_coverage" in m else "")
+                     + f"{m['zero_effort_ticks']} states at zero effort, {100 * m['late_command_fraction']:.1f} % "
                      f"answered late or not at all; sim time {m['sim_time_s']:.3f} s of {m['scenario_duration_s']:g} s"
                      + ("" if m["complete"] else " — INCOMPLETE"))
     if "recording_lost" in m:  # a bag: what its recording holds (bag.recording)

@@ -14,7 +14,10 @@ import numpy as np
 
 from wmm_control.bag.alignment import align, row_period_ns
 from wmm_control.bag.errors import BagError
-from wmm_control.topics import APPLIED_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, publish_every
+from wmm_control.bag.scoring import CHECK_TOL, Reference, law_coverage, rescore
+from wmm_control.model.kinematics import OutputMap
+from wmm_control.topics import (APPLIED_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS,
+                                REFERENCE_ABS, publish_every)
 from wmm_control.wire.internals import TRACKING_SIGNALS, required_names, suffixes
 from wmm_control.wire.state import StateMap, continuous_heading, yaw
 
@@ -27,9 +30,12 @@ NS = 1_000_000_000
 #: zero_effort_ticks — states whose command in force (:mod:`~wmm_control.bag.alignment`) has all efforts 0, or
 #: that have none; late_command_fraction — the fraction of states without a command stamped with them;
 #: sim_time_s — the last /clock or state + dt (the sim time the run reached); scenario_duration_s — the
-#: scenario's duration (0: open-ended); complete — sim_time_s reached it (true without one).
+#: scenario's duration (0: open-ended); complete — sim_time_s reached it (true without one);
+#: law_coverage — the fraction of states answered by a law tick (:func:`~wmm_control.bag.scoring.law_coverage`);
+#: scored_states / unscored_states — rows of the time series with a tracking score, and held rows without
+#: one (their state lacks odometry or a joint: :mod:`wmm_control.bag.scoring`).
 LOOP_KEYS = ("state_count", "command_count", "law_ticks", "zero_effort_ticks", "late_command_fraction",
-             "sim_time_s", "scenario_duration_s", "complete")
+             "sim_time_s", "scenario_duration_s", "complete", "law_coverage", "scored_states", "unscored_states")
 
 
 @dataclass
@@ -50,6 +56,8 @@ class Streams:
     clock_last_ns: int | None = None  # the latest valid /clock [ns]
     applied: dict = field(default_factory=dict)  # stamp [ns] → (source, τ in the internals' actuator order) of the
     #                                              sim's step from that state (wmm_sim/applied; {} in older bags)
+    reference: list = field(default_factory=list)  # (sim time of publication [ns], PreviewWindow) of /reference
+    reference_refused: int = 0  # /reference messages that are not a window of the internals' outputs
 
 
 def _columns(names: list[str], outputs: list[str], actuators: list[str]) -> dict[str, int]:
@@ -115,6 +123,7 @@ def build_timeseries(run, st: Streams) -> None:
         "sim_time_s": sim_time_ns / NS,
         "scenario_duration_s": float(sim["duration"]),
         "complete": bool(end_ns is None or sim_time_ns >= end_ns),
+        "law_coverage": law_coverage(state_ns, cmd_ns, cmd_tau, st.applied)[0],
     }
     _loop_notes(run, st, al, state_ns, tick_ns)
     failures = float(tick_vals[-1, col["law_failures"]]) if "law_failures" in col else 0.0  # the controller's count
@@ -156,6 +165,48 @@ def build_timeseries(run, st: Streams) -> None:
     else:  # an older bag (or records lost): the effort of the next state, else the command in force
         ts["tau"] = _applied_torque(run, row_ns, dt_ns, tau_ctl, st, desc, sim)
     ts["q"], ts["v"] = _state(run, row_ns, st, desc)
+    _score(run, st, row_ns, held)
+
+
+def _score(run, st: Streams, row_ns: np.ndarray, held: np.ndarray) -> None:
+    """Every held row scored from its state and the reference in force (:mod:`wmm_control.bag.scoring`)."""
+    from wmm_control.model.loaded import load_robot
+    from wmm_control.errors import WmmError
+
+    ctl, n = run.scenario.controller, len(row_ns)
+    run.loop.update(scored_states=int(np.sum(~held)), unscored_states=int(np.sum(held)))
+    if not np.any(held):
+        return
+    try:
+        desc = load_robot(ctl["model.description"], share=run.robot).description
+        om = OutputMap(desc, np.asarray(ctl["model.theta_d"], dtype=float))
+    except (WmmError, ValueError) as err:
+        run.notes.append(f"scoring: the controller's model cannot be loaded ({err}): {int(np.sum(held))} states "
+                         "the law did not run on are not scored")
+        return
+    if om.output_names != list(run.outputs):
+        run.notes.append(f"scoring: the controller's model has the outputs {om.output_names}, the internals "
+                         f"{run.outputs}: the states the law did not run on are not scored")
+        return
+    trajectory = None
+    if not st.reference:
+        from wmm_control.reference import make_trajectory
+
+        trajectory = make_trajectory(run.scenario.reference, desc.p - 2 - desc.n, desc.n)
+        run.notes.append(f"{REFERENCE_ABS}: not in the bag: the states the law did not run on are scored against "
+                         "the scenario's trajectory")
+    if st.reference_refused:
+        run.notes.append(f"{REFERENCE_ABS}: {st.reference_refused} messages are not windows of the outputs: not used")
+    got = rescore(run.ts, row_ns, held, om, Reference(st.reference, trajectory), ctl)
+    run.loop.update(scored_states=got["scored"], unscored_states=got["unscored"])
+    held_n = int(np.sum(held))
+    run.notes.append(f"scoring: {held_n - got['unscored']} of {n} states the law did not run on are scored from "
+                     "their state and the reference in force (y = h(q), e = y − y_d, μ(t)); ε and z stay held"
+                     + (f"; {got['unscored']} without odometry or joints are not scored" if got["unscored"] else ""))
+    if got["check_max_dev"] > CHECK_TOL:
+        run.notes.append(f"scoring: on {got['check_rows']} states the law ran on, the recomputed e differs from the "
+                         f"controller's by up to {got['check_max_dev']:.3g} (the reference or model in force is not "
+                         "the recorded one?)")
 
 
 def _recorded_steps(state_ns: np.ndarray, st: Streams, p: int):
@@ -196,8 +247,8 @@ def _loop_notes(run, st: Streams, al, state_ns: np.ndarray, tick_ns: np.ndarray)
                          "series")
     held = int(np.sum(al.held))
     if held:
-        run.notes.append(f"{INTERNALS_ABS}: the law did not run on {held} of {n} states: their tracking signals are "
-                         "held from the tick before")
+        run.notes.append(f"{INTERNALS_ABS}: the law did not run on {held} of {n} states: ε, z, τ_cmd, the weights "
+                         "are held from the tick before (y, y_d, e, μ are scored from the state)")
     off = int(np.sum(~np.isin(tick_ns, state_ns)))
     if off:
         run.notes.append(f"{INTERNALS_ABS}: {off} law ticks on states the bag does not hold: not in the time series")

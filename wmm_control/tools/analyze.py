@@ -6,7 +6,8 @@ timeseries.npz) of a `wmm run`.
 
 Exit codes: 0 = analysed; 1 = analysed (metrics.json and figures written) but the bag's run is incomplete —
 its sim did not reach the scenario's duration (a locked-out or stopped run; one line on stderr says how far it
-got); 2 = BAG cannot be read, or --out cannot be written (one line on stderr; nothing written, no output folder
+got), its recording lost messages, or the law answered fewer than ``--min-law-coverage`` (0.9) of its states
+(metrics.json ``law_coverage``); 2 = BAG cannot be read, or --out cannot be written (one line on stderr; nothing written, no output folder
 created; --out is checked before BAG is read); 3 = analysed and written, but the run diverged (metrics.json
 ``diverged``; one line on stderr says why; before an incomplete run's line when both); 4 = analysed and written,
 but the run cannot be trusted: the sim found a controller takeover (``wmm.partner_changes``, metrics.json
@@ -25,7 +26,7 @@ from wmm_control.outputs import check_out_dir, staged
 from wmm_control.exits import DIVERGED, INCOMPLETE, INTEGRITY, OK, worst
 from wmm_control.tools.run import diverged_line
 
-__all__ = ["add_arguments", "main"]
+__all__ = ["add_arguments", "main", "fraction_arg"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,6 +42,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override a recorded parameter (repeatable)")
     p.add_argument("--no-figures", action="store_true", help="metrics.json only")
+    p.add_argument("--min-law-coverage", type=fraction_arg, default=0.9, metavar="F",
+                   help="exit 1 when the law answered fewer than this fraction of the bag's states (default 0.9)")
+
+
+def fraction_arg(text: str) -> float:
+    """A number in [0, 1] (argparse: one line and exit 2 otherwise)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1], got {text!r}")
+    return value
 
 
 def main(args: argparse.Namespace) -> int:
@@ -53,7 +67,7 @@ def main(args: argparse.Namespace) -> int:
                         dirs=("figures",))
     with staged(out) as tmp:
         run, paths = analyze(args.bag, tmp, compare=args.compare, config=args.config, overrides=args.set,
-                             figures=not args.no_figures)
+                             figures=not args.no_figures, min_law_coverage=args.min_law_coverage)
     print(summary_table(run.metrics))
     if run.ratios is not None:
         print(f"\n{ratio_table(run.ratios)}")

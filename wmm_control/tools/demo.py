@@ -27,6 +27,7 @@ from wmm_control.protocol import END_ACK_TIMEOUT_S
 from wmm_control.outputs import check_out_dir, make_dir, staged, write_file
 from wmm_control.scenario import nest
 from wmm_control.tools import scenario_overrides
+from wmm_control.tools.analyze import fraction_arg
 from wmm_control.tools.stack import START_ORDER, NodeProcess, child_environment, executable, stop_all
 from wmm_control.topics import INTERNALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS
 
@@ -48,6 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override one parameter (repeatable), as in `wmm run`")
     p.add_argument("--no-figures", action="store_true", help="metrics only")
+    p.add_argument("--min-law-coverage", type=fraction_arg, default=0.9, metavar="F",
+                   help="exit 1 when the law answered fewer than this fraction of the states (default 0.9)")
     p.add_argument("--check-headless", action="store_true",
                    help="also run `wmm run` in this process and compare the metrics (they must agree to 1e-6)")
     p.add_argument("--timeout", type=float, help="give up after this many wall seconds (default 120 + 60 per sim s)")
@@ -265,7 +268,7 @@ def main(args: argparse.Namespace) -> int:
             print(f"wmm demo: the bag is valid: {bag} (wmm analyze {bag} --out DIR)")
         return 130 if interrupted else 1
     with staged(out) as tmp:  # metrics.json, figures/: moved into out, never written through a symlink
-        run, figures = analyze(bag, tmp, figures=not args.no_figures)
+        run, figures = analyze(bag, tmp, figures=not args.no_figures, min_law_coverage=args.min_law_coverage)
     figures = [out / p.relative_to(tmp) for p in figures]
     print(summary_table(run.metrics))
     ok = _report(run, out, bag, figures, wall, duration, steps)

@@ -134,7 +134,8 @@ def test_bag_reproduces_the_time_series_and_metrics_of_its_run(tmp_path, headles
     assert (r.metrics["recording_lost"], r.metrics["recording_complete"]) == (0, True)  # (lockstep: no rate held)
     n = metrics["steps"]
     assert {k: r.metrics[k] for k in LOOP_KEYS} == {
-        "state_count": n, "command_count": n, "law_ticks": n, "zero_effort_ticks": 0, "late_command_fraction": 0.0,
+        "state_count": n, "command_count": n, "law_ticks": n, "zero_effort_ticks": 0, "zero_effort_by_reason": {},
+        "late_command_fraction": 0.0,
         "sim_time_s": DURATION, "scenario_duration_s": DURATION, "complete": True, "law_coverage": 1.0,
         "scored_states": n, "unscored_states": 0}
     for key, val in metrics.items():

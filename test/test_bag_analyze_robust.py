@@ -112,6 +112,7 @@ def test_realtime_bag_exit_0_with_the_loop_counts(tmp_path):
     assert {k: m[k] for k in ("state_count", "law_ticks", "command_count", "zero_effort_ticks")} == \
         {"state_count": 18, "law_ticks": 13, "command_count": 15, "zero_effort_ticks": 6}
     assert m["late_command_fraction"] == 5 / 18
+    assert m["zero_effort_by_reason"] == {"no_command": 3, "controller": 3}  # (k = 0, 2, 4; the answers to 14, 28)
     assert (m["sim_time_s"], m["scenario_duration_s"], m["complete"]) == (0.2, 0.2, True)
     assert (m["steps"], m["dt_s"]) == (16, 0.01)
     assert m["duration_s"] == pytest.approx(0.18, rel=1e-12)

@@ -35,6 +35,11 @@ def _scored(m: dict) -> str:
     return f"in {m['scored_states']} scored states ({unscored} not scored: no odometry or joints)"
 
 
+def _by_reason(m: dict) -> str:
+    by = m.get("zero_effort_by_reason") or {}
+    return f" ({', '.join(f'{r} {n}' for r, n in by.items())})" if by else ""
+
+
 def summary_table(m: dict) -> str:
     """Violations, RMS errors per output, max torque per actuator, saturation and real-time factor; for a bag,
     what the loop did."""
@@ -61,7 +66,8 @@ def summary_table(m: dict) -> str:
         lines.append(f"loop: {m['state_count']} states, {m['law_ticks']} law ticks, {m['command_count']} commands"
                      f"{accepted}; "
                      + (f"law coverage {m['law_coverage']:.3f}; " if "law_coverage" in m else "")
-                     + f"{m['zero_effort_ticks']} states at zero effort, {100 * m['late_command_fraction']:.1f} % "
+                     + f"{m['zero_effort_ticks']} states at zero effort{_by_reason(m)}, "
+                     f"{100 * m['late_command_fraction']:.1f} % "
                      f"answered late or not at all; sim time {m['sim_time_s']:.3f} s of {m['scenario_duration_s']:g} s"
                      + ("" if m["complete"] else " — INCOMPLETE"))
     if "recording_lost" in m:  # a bag: what its recording holds (bag.recording)

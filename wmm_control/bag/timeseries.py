@@ -34,8 +34,17 @@ NS = 1_000_000_000
 #: law_coverage — the fraction of states answered by a law tick (:func:`~wmm_control.bag.scoring.law_coverage`);
 #: scored_states / unscored_states — rows of the time series with a tracking score, and held rows without
 #: one (their state lacks odometry or a joint: :mod:`wmm_control.bag.scoring`).
-LOOP_KEYS = ("state_count", "command_count", "law_ticks", "zero_effort_ticks", "late_command_fraction",
+#: zero_effort_by_reason — those states by who applied the zero (:data:`ZERO_REASONS`; a /reference gap is never
+#: one: the controller holds the window's end and the law runs, events/reference_hold).
+LOOP_KEYS = ("state_count", "command_count", "law_ticks", "zero_effort_ticks", "zero_effort_by_reason",
+             "late_command_fraction",
              "sim_time_s", "scenario_duration_s", "complete", "law_coverage", "scored_states", "unscored_states")
+
+
+#: Who applied a zero effort: the sim's watchdog (no fresh command in wall time), the sim before any command,
+#: the controller (its answer: a stale or invalid state, a law failure; or an all-zero unstamped array command).
+ZERO_REASONS = ("watchdog", "no_command", "controller")
+ZERO_SOURCES = {"watchdog": "watchdog", "none": "no_command"}  # /wmm_sim/applied source → reason (else controller)
 
 
 @dataclass
@@ -109,16 +118,19 @@ def build_timeseries(run, st: Streams) -> None:
     al = align(state_ns, tick_ns, cmd_ns, cmd_tau, own_answer=own)
     rec = _recorded_steps(state_ns, st, len(run.actuators))
     zero, answered = al.zero, al.answered
+    why = np.where(al.command < 0, "no_command", "controller").astype(object)  # (from the stamps)
     if rec is not None:  # the sim's own record of each step: what it applied, and whether it was the answer
         has, source, tau_rec = rec
         zero = np.where(has, np.all(tau_rec == 0.0, axis=1), zero)
         answered = np.where(has, source == "answer", answered)
+        why = np.where(has, [ZERO_SOURCES.get(src, "controller") for src in source], why)
         _record_notes(run, has, source)
     run.loop = {
         "state_count": int(len(state_ns)),
         "command_count": int(len(cmd_ns)),
         "law_ticks": int(len(tick_ns)),
         "zero_effort_ticks": int(np.sum(zero)),
+        "zero_effort_by_reason": {r: int(np.sum(zero & (why == r))) for r in ZERO_REASONS if np.any(zero & (why == r))},
         "late_command_fraction": float(np.mean(~answered)),
         "sim_time_s": sim_time_ns / NS,
         "scenario_duration_s": float(sim["duration"]),

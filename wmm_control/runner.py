@@ -11,12 +11,13 @@ and name the first non-finite signal of the first one.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from wmm_control.control import Controller, make_controller
+from wmm_control.control.goals import InForce, make_goal
 from wmm_control.control.loop import ControlLoop
 from wmm_control.errors import ConfigError
 from wmm_control.metrics import compute_metrics
@@ -45,9 +46,11 @@ class Experiment:
     trajectory: Trajectory
     steps: int
     robot: LoadedRobot  # the controller's robot file, loaded once (the plant's too when the sim names it)
+    goals: list = field(default_factory=list)  # live goals (control.goals.ScheduledGoal), sent at their sim times
+    goal_log: list = field(default_factory=list)  # what became of each: "accepted …" / "refused (reason) …"
 
 
-def build_experiment(scn: Scenario, duration: float | None = None) -> Experiment:
+def build_experiment(scn: Scenario, duration: float | None = None, goals: list | None = None) -> Experiment:
     """Build and cross-check the plant, the controller's model and law, and the reference (the robot file
     loaded once, for all of them)."""
     sim, ref, ctl = scn.sim, scn.reference, scn.controller
@@ -81,7 +84,7 @@ def build_experiment(scn: Scenario, duration: float | None = None) -> Experiment
     if not dur > 0:
         raise ConfigError(f"duration: expected > 0 s, got {dur}")
     steps = int(round(dur / plant.dt))
-    return Experiment(scn, nominal, controller, plant, traj, steps, robot)
+    return Experiment(scn, nominal, controller, plant, traj, steps, robot, list(goals or ()))
 
 
 def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
@@ -106,10 +109,11 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
     law_step, sample, plant_step = loop.law_step, traj.sample, stepper.step
     wall0 = time.perf_counter()
     dt = plant.dt
+    live = _LiveGoals(exp) if exp.goals else None
     for k in range(N):
         t = k * dt
         q, v = plant.q, plant.v
-        y_d, yd_dot, yd_ddot = sample(t)
+        y_d, yd_dot, yd_ddot = sample(t) if live is None else live.reference(k, q)
         tau, diag = law_step(t, q, v, y_d, yd_dot, yd_ddot)
         T_[k] = t
         Q_[k], V_[k] = q, v
@@ -132,6 +136,44 @@ def run(exp: Experiment, progress: bool | None = None) -> tuple[dict, dict]:
                               outputs=exp.nominal.outputs.output_names, actuators=list(exp.nominal.desc.actuators),
                               wall_s=wall, extra=extra, law_failure_signal=failure or "")
     return ts, metrics
+
+
+class _LiveGoals:
+    """The headless run's live goals: each accepted (or refused) at its send time, the reference in force and
+    the envelope's epochs decided by the controller's own rules (control.goals.InForce), the stream being the
+    analytic trajectory (what a lockstep stack's /reference windows sample)."""
+
+    def __init__(self, exp: Experiment):
+        self.exp, self.next = exp, 0
+        self.dt_ns = int(round(exp.plant.dt * 1e9))
+        self.in_force = InForce()
+        dt, dt_ns = exp.plant.dt, self.dt_ns
+
+        def stream(t_ns: int):  # at t = k·dt exactly as the run without goals samples it (bit for bit)
+            k = t_ns // dt_ns
+            return exp.trajectory.sample(k * dt if k * dt_ns == t_ns else t_ns * 1e-9)
+
+        self.stream = stream
+
+    def reference(self, k: int, q):
+        exp, t_ns = self.exp, k * self.dt_ns
+        ppf, h = exp.controller.ppf, exp.nominal.outputs.h
+        while self.next < len(exp.goals) and exp.goals[self.next].send_ns <= t_ns:
+            sent = exp.goals[self.next]
+            self.next += 1
+            goal, reason = make_goal(sent.data, exp.nominal.outputs.output_names, t_ns,
+                                     lambda t: self.in_force.sample(t, self.stream, forget=False)[0], y_now=h(q),
+                                     ppf=ppf)
+            if goal is None:
+                exp.goal_log.append(f"t = {t_ns * 1e-9:.3f} s: goal refused ({reason})")
+            else:
+                self.in_force.accept(goal)
+                exp.goal_log.append(f"t = {t_ns * 1e-9:.3f} s: goal accepted, {goal.t0_ns * 1e-9:.3f}–"
+                                    f"{goal.end_ns * 1e-9:.3f} s")
+        ref, source = self.in_force.sample(t_ns, self.stream)
+        if self.in_force.switch(source):  # (as ControlLoop._tick)
+            ppf.rearm(t_ns * 1e-9, ppf.epoch_mu0(h(q) - ref[0]))
+        return ref
 
 
 def sim_stepper(exp: Experiment) -> SimStepper:

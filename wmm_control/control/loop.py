@@ -31,10 +31,13 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from wmm_control.control.goals import InForce, make_goal
 from wmm_control.control.neural_ppf import LAW_SIGNALS
 from wmm_control.errors import ConfigError, WmmError
 from wmm_control.loop_stats import Counters, LoopStats, NullLog
 from wmm_control.protocol import Partner, Reason, log_due
+from wmm_control.wire.errors import CdrError
+from wmm_control.wire.trajectory import read_joint_trajectory
 
 __all__ = ["ControlLoop", "ControlOutbox", "warm_up", "PPF_KEYS", "BEHIND_PERIODS", "REALTIME_MAX_GAP"]
 
@@ -118,6 +121,8 @@ class ControlLoop:
         self.clock = clock
         p = len(self.outputs)
         self.window = None
+        self.in_force = InForce()  # live goals (~/joint_trajectory) over the /reference stream (control.goals)
+        self._source: object = "stream"  # what the reference of the tick being made comes from
         self._q = np.zeros(nq)
         self._v = np.zeros(p)
         self.state_ns: int | None = None  # stamp of the latest complete state
@@ -161,12 +166,18 @@ class ControlLoop:
         pending parameter set applied first; (τ_a, diag) of the law (a law failure counted and logged)."""
         if self._t_last_tick is not None and t < self._t_last_tick:
             self.ctrl.reset()
+            if self.in_force.switches:
+                self.ctrl.ppf.reset_epoch()
+            self.in_force = InForce()  # (goals of the run before are not this run's)
             self.events.add("controller_resets")
             self.log.info(f"sim time went back to {t:.6f} s: adaptive state reset")
         if self._pending_params is not None:
             params, self._pending_params = self._pending_params, None
             try:
+                old = getattr(self.ctrl, "ppf", None)
                 self.ctrl.configure(params)
+                if old is not None:
+                    self.ctrl.ppf.carry_epoch(old)  # (a live goal's epoch outlives a parameter change)
             except ConfigError as err:  # validated on set; kept for safety
                 self.log.error(f"parameter change not applied: {err}")
         tau, diag = self.ctrl.step(t, q, v, y_d, yd_dot, yd_ddot)
@@ -192,6 +203,13 @@ class ControlLoop:
         if self.holding:
             return
         self.stats.start()
+        if self.in_force.switch(self._source):  # a new epoch of the envelope at the switch (control.goals)
+            ppf = self.ctrl.ppf
+            ppf.rearm(t_ns * 1e-9, ppf.epoch_mu0(self.ctrl.robot.outputs.h(self._q) - ref[0]))
+            n = self.events.add("envelope_rearmed")
+            self.log.info(f"t = {t_ns * 1e-9:.6f} s: the reference switched to "
+                          f"{'the /reference stream' if self._source == 'stream' else 'a live goal'}: the envelope is "
+                          f"re-armed, μ0 = {np.round(self.ctrl.ppf.mu0, 4).tolist()} (epoch {n})")
         try:
             tau, diag = self.law_step(t_ns * 1e-9, self._q, self._v, ref[0], ref[1], ref[2])
         except (WmmError, np.linalg.LinAlgError, FloatingPointError) as err:
@@ -392,10 +410,45 @@ class ControlLoop:
             elif now_ns is not None:
                 self.on_timer(now_ns())
 
+    # -- live goals -------------------------------------------------------------------------------------------
+    def _stream(self, t_ns: int):
+        return self.window.sample(t_ns) if self.window is not None else None
+
+    def _reference(self, t_ns: int):
+        """(y_d, ẏ_d, ÿ_d) in force at t (a live goal, else the /reference window; None: neither covers t)."""
+        ref, self._source = self.in_force.sample(t_ns, self._stream, self.window.made_ns if self.window else None)
+        return ref
+
+    def on_goal(self, raw: bytes) -> str:
+        """A JointTrajectory on ``~/joint_trajectory`` (control.goals): accepted (''), or refused with a reason
+        (counted, logged) and the running trajectory untouched."""
+        try:
+            data = read_joint_trajectory(raw)
+        except CdrError:
+            data, reason = None, "goal_malformed"
+        now = self.state_ns if self.state_ns is not None else 0
+        if data is not None:
+            def in_force(t_ns):
+                ref = self.in_force.sample(t_ns, self._stream, self.window.made_ns if self.window else None,
+                                           forget=False)[0]
+                return ref if ref is not None else self.window.hold(t_ns) if self.window is not None else \
+                    (np.zeros(len(self.outputs)),) * 3
+            y_now = self.ctrl.robot.outputs.h(self._q) if self.state_ns is not None else None
+            goal, reason = make_goal(data, self.outputs, now, in_force, y_now=y_now, ppf=self.ctrl.ppf)
+        if reason:
+            self.reject(reason)
+            self.log.warning(f"live goal refused ({reason}) at t = {now * 1e-9:.6f} s: the trajectory in force goes on")
+            return reason
+        self.in_force.accept(goal)
+        n = self.events.add("goals")
+        self.log.info(f"live goal accepted: from t = {goal.t0_ns * 1e-9:.6f} s to {goal.end_ns * 1e-9:.6f} s, "
+                      f"{len(goal.window.t_ns)} points (goal {n})")
+        return ""
+
     # -- ticks ------------------------------------------------------------------------------------------------
     def _try_tick(self, t_ns: int) -> None:
         """Lockstep: tick now if the window covers t, else wait for the next window."""
-        ref = self.window.sample(t_ns) if self.window is not None else None
+        ref = self._reference(t_ns)
         if ref is None:
             if self.pending_ns != t_ns and self.window is None:
                 self.events.add("reference_first_wait")  # start-up: the first window is not in yet
@@ -424,7 +477,7 @@ class ControlLoop:
             self.events.add("stale_state" if self.stale else "invalid_state")
             self._answer(t_ns, None)
             return
-        ref = self.window.sample(t_ns) if self.window is not None else None
+        ref = self._reference(t_ns)
         if ref is None:
             if self.ticks == 0:  # start-up: wait for a window covering the first state, publish nothing
                 if self.pending_ns is None:

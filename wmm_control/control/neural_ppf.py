@@ -191,7 +191,7 @@ class NeuralPPFController:
         else:  # (52) needs only D̂ = J M̂_a⁻¹ B̂_a: no Ĉ_a v, no D̂_a
             (M_a, B_a), n_a, D_a = robot.dynamics.mass_and_input(q), self._zeros_p, self._zeros_pp
         out = self._out
-        K.law52(float(t), q, v, y, J, Jdv, y_d, yd_dot, yd_ddot, M_a, n_a, D_a, B_a, self._gains, self.ppf.packed,
+        K.law52(float(t) - self.ppf.t0, q, v, y, J, Jdv, y_d, yd_dot, yd_ddot, M_a, n_a, D_a, B_a, self._gains, self.ppf.packed,
                 self._c, self._flags, self._tokens, robot.desc.platform.s, st.W, st.V, st.alpha, st.int_eps,
                 self.alpha0, self.gamma_alpha, self._S, self._x_w, self._nn_buf, self._W_dot, self._V_dot, self._work,
                 self._LU, out)

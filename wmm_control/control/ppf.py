@@ -65,11 +65,45 @@ class PPF:
         if not np.all(self.mu_inf <= self.mu0):
             raise ConfigError(f"ppf: μ∞ ≤ μ0 is required (μ decreasing, (18)), got μ∞ = {self.mu_inf.tolist()}, "
                               f"μ0 = {self.mu0.tolist()}")
+        self.packed_mu0_base = self.mu0.copy()  # the configured μ0 (an epoch widens it, never narrows it)
         self._k = 1.0 / (2.0 * self.p)
         self._ab = self.a * self.b
         self._margin = CLAMP * (self.a + self.b)
         self.packed = np.ascontiguousarray(np.vstack([self.a, self.b, self.p, self.mu0, self.mu_inf, self.lam]))
         """Rows a, b, p, μ0, μ∞, λ: the parameter layout of :mod:`wmm_control.control.kernels`."""
+        self.t0 = 0.0
+        """[s] the start of the envelope's epoch: μ(t) of (18) runs from t0 (0 until :meth:`rearm`)."""
+        self.epochs = 0
+
+    def rearm(self, t0: float, mu0: np.ndarray) -> None:
+        """A new epoch (a live goal's switch): μ(t) = (μ0' − μ∞) e^{−λ (t − t0)} + μ∞ from t0 on, μ0' = ``mu0``
+        (≥ μ∞; the caller picks it so that (17) holds for the error at the switch). The paper's guarantee holds
+        within an epoch, restarting at each (docs/trajectories.md, "Live goals")."""
+        mu0 = np.maximum(np.asarray(mu0, dtype=float), self.mu_inf)
+        self.mu0 = mu0
+        self.packed[3] = mu0
+        self.t0 = float(t0)
+        self.epochs += 1
+
+    def reset_epoch(self) -> None:
+        """Back to the configured envelope from t = 0 (the sim was reset)."""
+        self.mu0 = self.packed_mu0_base.copy()
+        self.packed[3] = self.mu0
+        self.t0, self.epochs = 0.0, 0
+
+    def carry_epoch(self, old: "PPF") -> None:
+        """Take over the epoch of ``old`` (this one replaces it after a parameter change): its t0, and its μ0
+        where wider than this one's."""
+        if old.epochs:
+            self.rearm(old.t0, np.maximum(self.mu0, old.mu0))
+            self.epochs = old.epochs
+
+    def epoch_mu0(self, e: np.ndarray, room: float = 0.5) -> np.ndarray:
+        """μ0' for an epoch starting at the error e: the configured μ0, widened where e would lie beyond
+        ``room`` of the way to the bound of (17) (ê = e/μ0' ∈ [−room·a, room·b])."""
+        e = np.asarray(e, dtype=float)
+        need = np.where(e >= 0, e / (room * self.b), -e / (room * self.a))
+        return np.maximum(self.packed_mu0_base, need)
 
     @property
     def size(self) -> int:
@@ -77,8 +111,8 @@ class PPF:
         return self.a.size
 
     def envelope(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """μ(t), μ̇(t), μ̈(t) of (18)."""
-        x = (self.mu0 - self.mu_inf) * np.exp(-self.lam * t)
+        """μ(t), μ̇(t), μ̈(t) of (18) (in the current epoch: t − t0)."""
+        x = (self.mu0 - self.mu_inf) * np.exp(-self.lam * (t - self.t0))
         return x + self.mu_inf, -self.lam * x, self.lam**2 * x
 
     def T(self, e_hat: np.ndarray) -> np.ndarray:
@@ -106,6 +140,6 @@ class PPF:
     def evaluate(self, t: float, e: np.ndarray, e_dot: np.ndarray) -> PPFState:
         """ε, ε̇, R_T, Ṙ_T, Λ, Φ, Φ̇ at time t for the error e and its rate ė (20)-(24)."""
         S = np.empty((12, self.size))
-        kernels.ppf_evaluate(float(t), np.ascontiguousarray(e, dtype=float), np.ascontiguousarray(e_dot, dtype=float),
+        kernels.ppf_evaluate(float(t) - self.t0, np.ascontiguousarray(e, dtype=float), np.ascontiguousarray(e_dot, dtype=float),
                              self.packed, CLAMP, S)
         return PPFState(*S[:11], S[11] != 0.0)

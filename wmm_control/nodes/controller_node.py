@@ -150,6 +150,8 @@ class ControllerNode(Node):
                                         raw=True, callback_group=group)]
         self.create_subscription(JointTrajectory, topics.REFERENCE,
                                  lambda m, i: loop.on_reference(m, _seq(i), self._now_ns), qos.REFERENCE_QOS, raw=True)
+        # live goals, as JTC's ~/joint_trajectory (control.goals): the output names as joint names
+        self.create_subscription(JointTrajectory, topics.GOALS, lambda m: loop.on_goal(m), qos.GOAL_QOS, raw=True)
         if realtime:  # as ros2_control's controller manager: a CPU-bound neighbour cannot stall the loop for long
             set_realtime_priority(REALTIME_PRIORITY, self.get_logger(), all_threads=True)
         if realtime and rclpy_compat.sim_time_active(self):

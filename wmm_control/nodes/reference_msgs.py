@@ -17,16 +17,19 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from wmm_control.reference.preview import PreviewWindow, window_of
 from wmm_control.protocol import NS
 from wmm_control.wire.clock import set_stamp
-from wmm_control.wire.trajectory import JointTrajectoryData
+from wmm_control.wire.trajectory import JointTrajectoryData, trajectory_tag
 
 __all__ = ["reference_message", "read_reference"]
 
 
 def reference_message(names: list[str], start_ns: int, t_ns: list[int], Y: np.ndarray, Yd: np.ndarray,
-                      Ydd: np.ndarray) -> JointTrajectory:
-    """A preview window as a JointTrajectory (header.stamp = window start, time_from_start = offsets)."""
+                      Ydd: np.ndarray, made_ns: int | None = None) -> JointTrajectory:
+    """A preview window as a JointTrajectory (header.stamp = window start, time_from_start = offsets;
+    header.frame_id = "trajectory <made_ns>" when given: when the trajectory was made, wire.trajectory)."""
     msg = JointTrajectory()
     set_stamp(msg.header.stamp, start_ns)
+    if made_ns is not None:
+        msg.header.frame_id = trajectory_tag(made_ns)
     msg.joint_names = list(names)
     points = []
     for k, t in enumerate(t_ns):
@@ -47,5 +50,5 @@ def read_reference(msg: JointTrajectory, names: list[str]) -> tuple[PreviewWindo
     data = JointTrajectoryData((msg.header.stamp.sec, msg.header.stamp.nanosec), list(msg.joint_names),
                                [(p.time_from_start.sec, p.time_from_start.nanosec) for p in msg.points],
                                [p.positions for p in msg.points], [p.velocities for p in msg.points],
-                               [p.accelerations for p in msg.points])
+                               [p.accelerations for p in msg.points], frame_id=msg.header.frame_id)
     return window_of(data, names)

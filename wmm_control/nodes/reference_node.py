@@ -74,6 +74,8 @@ class ReferenceNode(Node):
         self._n_extra = desc.p - 2 - desc.n
         self._validate(P, set(P))
         self.trajectory = make_trajectory(P, self._n_extra, self._n_arm)
+        self.made_ns = max(self.get_clock().now().nanoseconds, 0)  # when the trajectory was made (goals yield to
+        # a trajectory made after them: wmm_control.control.goals)
         self._pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos.REFERENCE_QOS)
         self.window_start_ns: int | None = None
         self._window_now_ns = 0  # sim time when the current window was made
@@ -109,6 +111,7 @@ class ReferenceNode(Node):
 
     def _accept(self, values: dict, changed: set[str]) -> None:
         self.trajectory = make_trajectory(values, self._n_extra, self._n_arm)
+        self.made_ns = max(self.get_clock().now().nanoseconds, 0)
         if changed & {"preview_s", "preview_dt"}:
             self._restart_timer(values)
         self.publish_window()
@@ -148,7 +151,7 @@ class ReferenceNode(Node):
         count = int(math.ceil((BACK + 1.0 + HEADROOM) * P["preview_s"] * NS / dt_ns - 1e-9)) + 1
         t_ns = [start + i * dt_ns for i in range(count)]
         Y, Yd, Ydd = self.trajectory.sample_many(np.array(t_ns) * 1e-9)
-        self._pub.publish(reference_message(self.outputs, start, t_ns, Y, Yd, Ydd))
+        self._pub.publish(reference_message(self.outputs, start, t_ns, Y, Yd, Ydd, self.made_ns))
         self.window_start_ns = start
         self.window_end_ns = t_ns[-1]
         self.windows += 1

@@ -21,7 +21,7 @@ import numpy as np
 
 from wmm_control.protocol import NS, Reason, stamp_ok
 from wmm_control.wire.errors import CdrError
-from wmm_control.wire.trajectory import JointTrajectoryData, read_joint_trajectory
+from wmm_control.wire.trajectory import JointTrajectoryData, read_joint_trajectory, trajectory_stamp
 
 __all__ = ["PreviewWindow", "hermite5", "read_reference_raw", "window_of"]
 
@@ -59,6 +59,7 @@ class PreviewWindow:
         if len(self.t_ns) < 1 or any(b <= a for a, b in zip(self.t_ns, self.t_ns[1:])):
             raise ValueError("preview window: sample times must be strictly increasing")
         self.start_ns, self.end_ns = self.t_ns[0], self.t_ns[-1]
+        self.made_ns: int | None = None  # when the trajectory it samples was made (a /reference window's tag)
         self._interval = -1
         self._C = np.zeros((6, Y.shape[1] if Y.ndim == 2 else 0))
 
@@ -123,6 +124,8 @@ def window_of(data: JointTrajectoryData, names: list[str]) -> tuple[PreviewWindo
     if not (np.all(np.isfinite(Y)) and np.all(np.isfinite(Yd)) and np.all(np.isfinite(Ydd))):
         return None, Reason.REFERENCE_NONFINITE
     try:
-        return PreviewWindow(t_ns, Y, Yd, Ydd), None
+        window = PreviewWindow(t_ns, Y, Yd, Ydd)
     except ValueError:
         return None, Reason.REFERENCE_MALFORMED
+    window.made_ns = trajectory_stamp(data.frame_id)
+    return window, None

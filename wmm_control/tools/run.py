@@ -43,6 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress (default: a bar when stderr is a terminal, else a line per 10 %% of sim time; "
                         "with --json, none then)")
+    p.add_argument("--goals", metavar="FILE",
+                   help="a live-goal schedule (config/goals_two.yaml): each goal sent at its sim time, as a stack's "
+                        "/wmm_controller/joint_trajectory takes it")
     p.add_argument("--json", action="store_true",
                    help="print the headline metrics as one JSON line (for scripts) instead of the summary table")
 
@@ -59,7 +62,9 @@ def main(args: argparse.Namespace) -> int:
     out = check_out_dir(args.out, files=("metrics.json", "timeseries.npz"))
     overrides = scenario_overrides(args)
     scn = load_scenario(args.config, overrides)
-    exp = build_experiment(scn, duration=args.duration)
+    from wmm_control.control.goals import load_schedule
+
+    exp = build_experiment(scn, duration=args.duration, goals=load_schedule(args.goals) if args.goals else None)
     for node in ("controller", "sim"):  # a limit above the robot file's ratings: the plant caps it (one line each)
         note = exp.nominal.desc.torque_rating_note(float(getattr(scn, node)["limits.torque"]))
         if note:
@@ -68,6 +73,8 @@ def main(args: argparse.Namespace) -> int:
     if args.json and progress is None and not sys.stderr.isatty():
         progress = False  # no progress lines in the JSON on stdout
     ts, metrics = run(exp, progress=progress)
+    for line in exp.goal_log:
+        print(f"wmm run: {line}", file=sys.stderr)
     save(out, ts, metrics)
     if args.json:
         print(json.dumps({k: metrics[k] for k in JSON_KEYS}, indent=None))

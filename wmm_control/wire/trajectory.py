@@ -18,7 +18,25 @@ import numpy as np
 from wmm_control.wire.cdr import _align, _double_seq, _endian, _skip_string
 from wmm_control.wire.errors import CdrError
 
-__all__ = ["JointTrajectoryData", "read_joint_trajectory"]
+__all__ = ["JointTrajectoryData", "read_joint_trajectory", "trajectory_stamp", "trajectory_tag", "TRAJECTORY_TAG"]
+
+#: /reference header.frame_id = "trajectory <ns>": the sim time the reference node made the trajectory its
+#: windows sample (start-up, an accepted parameter change): a live goal yields to a trajectory made after it.
+TRAJECTORY_TAG = "trajectory "
+
+
+def trajectory_tag(made_ns: int) -> str:
+    return f"{TRAJECTORY_TAG}{int(made_ns)}"
+
+
+def trajectory_stamp(frame_id: str) -> int | None:
+    """The sim time [ns] a /reference window's trajectory was made (its header.frame_id), None when untagged."""
+    if not frame_id.startswith(TRAJECTORY_TAG):
+        return None
+    try:
+        return int(frame_id[len(TRAJECTORY_TAG):])
+    except ValueError:
+        return None
 
 
 @dataclass
@@ -33,6 +51,7 @@ class JointTrajectoryData:
     positions: list[np.ndarray]
     velocities: list[np.ndarray]
     accelerations: list[np.ndarray]
+    frame_id: str = ""
 
 
 def read_joint_trajectory(buf) -> JointTrajectoryData:
@@ -40,7 +59,10 @@ def read_joint_trajectory(buf) -> JointTrajectoryData:
     try:
         e = _endian(buf)
         sec, nsec = struct.unpack_from(e + "iI", buf, 4)
-        off = _align(_skip_string(buf, 4 + 8, e), 4)  # header.frame_id
+        start = 4 + 8 + 4
+        end = _skip_string(buf, 4 + 8, e)  # header.frame_id
+        frame_id = bytes(buf[start:max(end - 1, start)]).decode()
+        off = _align(end, 4)
         (count,) = struct.unpack_from(e + "I", buf, off)
         off += 4
         names = []
@@ -66,4 +88,4 @@ def read_joint_trajectory(buf) -> JointTrajectoryData:
             off += 8
     except (struct.error, UnicodeDecodeError, ValueError) as err:
         raise CdrError(f"truncated or damaged JointTrajectory ({err})") from err
-    return JointTrajectoryData((sec, nsec), names, times, *seqs)
+    return JointTrajectoryData((sec, nsec), names, times, *seqs, frame_id=frame_id)

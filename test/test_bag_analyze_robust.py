@@ -122,8 +122,8 @@ def test_realtime_bag_exit_0_with_the_loop_counts(tmp_path):
 def test_realtime_bag_time_series_on_the_state_timeline(tmp_path):
     """Row by row: t = k·dt of the states; a state the law did not run on holds the law's own signals (ε, z) of
     the latest earlier tick (the first tick of a state, not the repeated one) and is scored from its state: e =
-    h(q) − y_d(t) with the scenario's trajectory (the bag has no /reference), μ = μ(t) of (18), computed here
-    independently (bag.scoring); on the states the law ran on, e is the controller's (these scripted internals
+    h(q) − y_d(t) with the scenario's trajectory (the bag has no /reference), μ = (18) continued from the held
+    tick's μ, computed here independently (bag.scoring); on the states the law ran on, e is the controller's (these scripted internals
     are not h(q) − y_d: the check says so in a note); the applied torque (no state one
     step later records it here) is the command in force, the newest stamped before the state: zero at k = 4,
     the answer to 4 at 6, the second answer to 6 at 8, the answer to the lost state 10 at 12, zero after the
@@ -144,10 +144,14 @@ def test_realtime_bag_time_series_on_the_state_timeline(tmp_path):
     om = OutputMap(robot.description, np.asarray(scn.controller["model.theta_d"], dtype=float))
     traj = make_trajectory(scn.reference, 0, 2)
     ctl = scn.controller
-    for k in (8, 14, 16, 20, 28):  # the held rows (14, 28: a zero answer, no internals; 8, 16: skipped; 20: rogue)
+    mu_idx = [INTERNAL_NAMES.index(f"mu/{o}") for o in r.outputs]
+    mu_inf, lam = np.array(ctl["ppf.mu_inf"]), np.array(ctl["ppf.lambda"])
+    # the held rows and the tick each holds (14, 28: a zero answer, no internals; 8, 16: skipped; 20: rogue)
+    for k, tick in ((8, 6), (14, 12), (16, 12), (20, 18), (28, 26)):
         t = k * 0.005
         e = om.h(r.ts["q"][row[k]]) - traj.sample(t)[0]
-        mu = (np.array(ctl["ppf.mu0"]) - ctl["ppf.mu_inf"]) * np.exp(-np.array(ctl["ppf.lambda"]) * t) + ctl["ppf.mu_inf"]
+        mu_k = np.array(internals_positions(tick, 0.005))[mu_idx]  # μ of (18) continued from that tick's μ
+        mu = (mu_k - mu_inf) * np.exp(-lam * (k - tick) * 0.005) + mu_inf
         assert np.allclose(r.ts["e"][row[k]], e, rtol=0, atol=1e-12) and np.allclose(r.ts["mu"][row[k]], mu), k
         assert not np.array_equal(r.ts["e"][row[k]], r.ts["e"][row[k] - 1]), k  # not held
     tau = {k: r.ts["tau"][row[k]] for k in rows}

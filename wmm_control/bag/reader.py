@@ -57,9 +57,10 @@ from wmm_control.protocol import Reason
 from wmm_control.scenario import Scenario, flatten, load_scenario, nest
 from wmm_control.reference.preview import read_reference_raw
 from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS,
-                                JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS)
+                                GOALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS, REFERENCE_ABS)
 from wmm_control.wire import cdr
 from wmm_control.wire.clock import read_clock_ns
+from wmm_control.wire.trajectory import read_joint_trajectory
 from wmm_control.wire.internals import suffixes
 
 try:  # the zstd module rosbags decompresses MCAP chunks with
@@ -262,6 +263,11 @@ def _read_reference(reader: Reader, st: Streams) -> None:
             st.reference_refused += 1
         else:
             st.reference.append((int(t_ns), window))
+    for _, t_ns, raw in _messages(reader, GOALS_ABS):  # live goals, judged by the controller's rules later
+        try:
+            st.goals.append((int(t_ns), read_joint_trajectory(raw)))
+        except cdr.CdrError:
+            st.reference_refused += 1
 
 
 def _read_applied(reader: Reader, st: Streams) -> None:

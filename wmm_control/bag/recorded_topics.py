@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMAND_DEPTH, COMMANDS_ABS, DIAGNOSTICS_ABS, INTERNALS_ABS,
+from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMAND_DEPTH, COMMANDS_ABS, DIAGNOSTICS_ABS, GOALS_ABS,
+                                INTERNALS_ABS,
                                 JOINT_COMMANDS_ABS, JOINT_STATES_ABS, MARKERS_ABS, ODOM_ABS, RECORDED_DEPTH,
                                 REFERENCE_ABS)
 
@@ -65,12 +66,13 @@ DEFAULT_TOPICS: dict[str, TopicSpec] = {
     "/parameter_events": TopicSpec("/parameter_events", "rcl_interfaces/msg/ParameterEvent", depth=1000),
     "/rosout": TopicSpec("/rosout", "rcl_interfaces/msg/Log", depth=1000),
     MARKERS_ABS: TopicSpec(MARKERS_ABS, "visualization_msgs/msg/MarkerArray", depth=100),  # the robot, for Foxglove
+    GOALS_ABS: TopicSpec(GOALS_ABS, "trajectory_msgs/msg/JointTrajectory", depth=10),  # live goals (the analysis)
 }
 
 # The topics the stack owns: relative names in the nodes (they move with a namespace); the others (/clock,
 # /parameter_events, /rosout) are global.
 OWNED = (JOINT_STATES_ABS, ODOM_ABS, APPLIED_ABS, REFERENCE_ABS, COMMANDS_ABS, JOINT_COMMANDS_ABS, INTERNALS_ABS, DIAGNOSTICS_ABS,
-         MARKERS_ABS)
+         MARKERS_ABS, GOALS_ABS)
 
 
 def node_topic(name: str) -> str:

@@ -11,7 +11,9 @@ controller SIGSTOPped for 3 s scored "0 violations" while the robot coasted. Now
   t (bag time = the sim time of publication), the newest that covers t, else the newest one's nearest end with
   zero velocity (the controller's rule when its window lapses, control/loop.py); before the first window, the
   first; a bag without /reference: the scenario's trajectory (a note says so);
-- e = y − y_d and μ(t) of (18) (the envelope of the scenario's ``ppf.*``);
+- e = y − y_d, and μ(t) = (μ_k − μ∞) e^{−λ (t − t_k)} + μ∞ from the last tick's μ_k at t_k: (18) continued
+  from that tick, exact within an envelope epoch whatever epoch it is (a live goal re-arms the envelope at a
+  tick: control.goals), where the configured μ(t) would be wrong after a re-arm;
 
 ε and z are the law's own states and stay held. A row whose state lacks odometry or a joint (q not finite) is
 not scored: :func:`rescore` counts it, and the headline says how many states were scored. The recomputation is
@@ -25,6 +27,7 @@ from bisect import bisect_right
 
 import numpy as np
 
+from wmm_control.control.goals import InForce, make_goal
 from wmm_control.model.kinematics import OutputMap
 from wmm_control.reference.preview import PreviewWindow
 
@@ -41,33 +44,56 @@ CHECK_TOL = 1e-9  # [output units] the largest difference between the recomputed
 
 
 class Reference:
-    """The reference in force over a run: recorded windows (publication time [ns], window), or a trajectory."""
+    """The reference in force over a run: recorded windows (publication time [ns], window), or a trajectory;
+    and the recorded live goals (arrival time [ns], JointTrajectoryData), taken by the controller's rules
+    (control.goals: accepted in arrival order, blended from the reference in force; the envelope check needs
+    the controller's state and is not repeated here: a goal it refused for that is taken)."""
 
-    def __init__(self, windows: list[tuple[int, PreviewWindow]], trajectory=None):
+    def __init__(self, windows: list[tuple[int, PreviewWindow]], trajectory=None, goals=(), outputs=()):
         self.windows = sorted(windows, key=lambda w: w[0])  # (stable: one publication time keeps the bag's order)
         self._t_pub = [t for t, _ in self.windows]
         self.trajectory = trajectory
+        self.in_force = InForce()
+        self.goals_taken = 0
+        for t_rx, data in sorted(goals, key=lambda g: g[0]):
+            goal, _ = make_goal(data, list(outputs), t_rx, lambda t: self._in_force(t))
+            if goal is not None:
+                self.in_force.accept(goal)
+                self.goals_taken += 1
 
-    def y_d(self, t_ns: int) -> np.ndarray:
-        """y_d in force at t (see the module's rule)."""
+    def _newest(self, t_ns: int) -> int:
+        return max(bisect_right(self._t_pub, t_ns) - 1, 0)
+
+    def _stream(self, t_ns: int):
+        """(y_d, ẏ_d, ÿ_d) of the stream at t (see the module's rule)."""
         if not self.windows:
-            return self.trajectory.sample(t_ns * 1e-9)[0]
-        newest = max(bisect_right(self._t_pub, t_ns) - 1, 0)
+            return self.trajectory.sample(t_ns * 1e-9)
+        newest = self._newest(t_ns)
         for i in range(newest, -1, -1):
             ref = self.windows[i][1].sample(t_ns)
             if ref is not None:
-                return ref[0]
-        return self.windows[newest][1].hold(t_ns)[0]
+                return ref
+        return self.windows[newest][1].hold(t_ns)
+
+    def _in_force(self, t_ns: int):
+        made = self.windows[self._newest(t_ns)][1].made_ns if self.windows else None
+        return self.in_force.sample(t_ns, self._stream, made, forget=False)[0]
+
+    def y_d(self, t_ns: int) -> np.ndarray:
+        """y_d in force at t."""
+        return self._in_force(t_ns)[0]
 
 
-def _envelope(ctl: dict, t_s: np.ndarray) -> np.ndarray:
-    """μ(t) of (18), rows × outputs: (μ0 − μ∞) e^{−λ t} + μ∞."""
-    mu0, mu_inf, lam = (np.asarray(ctl[k], dtype=float) for k in ("ppf.mu0", "ppf.mu_inf", "ppf.lambda"))
-    return (mu0 - mu_inf) * np.exp(-np.outer(t_s, lam)) + mu_inf
+def continued_envelope(ctl: dict, mu_k: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+    """μ at dt_s after a tick whose μ was mu_k (rows × outputs): (μ_k − μ∞) e^{−λ dt} + μ∞, (18) continued."""
+    mu_inf, lam = (np.asarray(ctl[k], dtype=float) for k in ("ppf.mu_inf", "ppf.lambda"))
+    return (mu_k - mu_inf) * np.exp(-np.outer(dt_s, lam)) + mu_inf
 
 
-def rescore(ts: dict, row_ns: np.ndarray, held: np.ndarray, om: OutputMap, ref: Reference, ctl: dict) -> dict:
-    """Recompute y, y_d, e, μ of the held rows of ``ts`` in place (its ``q`` per row, ``row_ns`` their stamps);
+def rescore(ts: dict, row_ns: np.ndarray, held: np.ndarray, om: OutputMap, ref: Reference, ctl: dict,
+            tick_row_ns: np.ndarray) -> dict:
+    """Recompute y, y_d, e, μ of the held rows of ``ts`` in place (its ``q`` per row, ``row_ns`` their stamps,
+    ``tick_row_ns`` the stamps of the ticks they hold: their ``mu`` is that tick's on entry);
     returns {'scored': rows with a score, 'unscored': held rows without one (q not finite), 'check_rows',
     'check_max_dev': the largest |e_recomputed − e_controller| on the checked ticked rows}."""
     q = ts["q"]
@@ -77,7 +103,7 @@ def rescore(ts: dict, row_ns: np.ndarray, held: np.ndarray, om: OutputMap, ref: 
         y, y_d = om.h(q[r]), ref.y_d(int(row_ns[r]))
         ts["y"][r], ts["y_d"][r], ts["e"][r] = y, y_d, y - y_d
     if len(rows):
-        ts["mu"][rows] = _envelope(ctl, row_ns[rows] * 1e-9)
+        ts["mu"][rows] = continued_envelope(ctl, ts["mu"][rows], (row_ns[rows] - tick_row_ns[rows]) * 1e-9)
     ticked = np.flatnonzero(~held & finite)
     check = ticked[np.linspace(0, len(ticked) - 1, min(len(ticked), CHECK_ROWS)).astype(int)] if len(ticked) else ticked
     dev = 0.0

@@ -16,8 +16,8 @@ from wmm_control.bag.alignment import align, row_period_ns
 from wmm_control.bag.errors import BagError
 from wmm_control.bag.scoring import CHECK_TOL, Reference, law_coverage, rescore
 from wmm_control.model.kinematics import OutputMap
-from wmm_control.topics import (APPLIED_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS, ODOM_ABS,
-                                REFERENCE_ABS, publish_every)
+from wmm_control.topics import (APPLIED_ABS, GOALS_ABS, INTERNALS_ABS, JOINT_COMMANDS_ABS, JOINT_STATES_ABS,
+                                ODOM_ABS, REFERENCE_ABS, publish_every)
 from wmm_control.wire.internals import TRACKING_SIGNALS, required_names, suffixes
 from wmm_control.wire.state import StateMap, continuous_heading, yaw
 
@@ -67,6 +67,7 @@ class Streams:
     #                                              sim's step from that state (wmm_sim/applied; {} in older bags)
     reference: list = field(default_factory=list)  # (sim time of publication [ns], PreviewWindow) of /reference
     reference_refused: int = 0  # /reference messages that are not a window of the internals' outputs
+    goals: list = field(default_factory=list)  # (bag time [ns], JointTrajectoryData) of /wmm_controller/joint_trajectory
 
 
 def _columns(names: list[str], outputs: list[str], actuators: list[str]) -> dict[str, int]:
@@ -177,10 +178,10 @@ def build_timeseries(run, st: Streams) -> None:
     else:  # an older bag (or records lost): the effort of the next state, else the command in force
         ts["tau"] = _applied_torque(run, row_ns, dt_ns, tau_ctl, st, desc, sim)
     ts["q"], ts["v"] = _state(run, row_ns, st, desc)
-    _score(run, st, row_ns, held)
+    _score(run, st, row_ns, held, st.tick_ns[tick])
 
 
-def _score(run, st: Streams, row_ns: np.ndarray, held: np.ndarray) -> None:
+def _score(run, st: Streams, row_ns: np.ndarray, held: np.ndarray, tick_row_ns: np.ndarray) -> None:
     """Every held row scored from its state and the reference in force (:mod:`wmm_control.bag.scoring`)."""
     from wmm_control.model.loaded import load_robot
     from wmm_control.errors import WmmError
@@ -209,7 +210,11 @@ def _score(run, st: Streams, row_ns: np.ndarray, held: np.ndarray) -> None:
                          "the scenario's trajectory")
     if st.reference_refused:
         run.notes.append(f"{REFERENCE_ABS}: {st.reference_refused} messages are not windows of the outputs: not used")
-    got = rescore(run.ts, row_ns, held, om, Reference(st.reference, trajectory), ctl)
+    ref = Reference(st.reference, trajectory, st.goals, run.outputs)
+    if st.goals:
+        run.notes.append(f"{GOALS_ABS}: {ref.goals_taken} of {len(st.goals)} live goals in the reference the "
+                         "states the law did not run on are scored against")
+    got = rescore(run.ts, row_ns, held, om, ref, ctl, tick_row_ns)
     run.loop.update(scored_states=got["scored"], unscored_states=got["unscored"])
     held_n = int(np.sum(held))
     run.notes.append(f"scoring: {held_n - got['unscored']} of {n} states the law did not run on are scored from "

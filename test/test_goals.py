@@ -137,6 +137,8 @@ def test_headless_with_the_two_goals_follows_them_inside_rearmed_envelopes():
     assert np.allclose(ts["y_d"][k[3.5]], [1.6, 1.2, 0.9, 0.6]) and np.allclose(ts["y_d"][k[5.0]], [1.2, 1.6, 0.7, 0.9])
     assert np.allclose(ts["y_d"][k[8.5]], [0.7, 2.0, 0.78, 0.78])
     assert np.all(ts["mu"][k[2.0]] > ts["mu"][k[1.999]])  # re-armed at the switch
+    assert [(ep["t0_s"], ep["ppf_violations"]) for ep in m["epochs"]] == [(0.0, 0), (2.0, 0), (5.5, 0)]
+    assert all(0 < ep["ppf_min_margin"] < 0.5 for ep in m["epochs"])
     assert np.max(np.abs(ts["y_d"][k[2.0]] - ts["y_d"][k[1.999]])) < 1e-3  # blended: no jump
 
 
@@ -156,7 +158,8 @@ def test_refused_goals_leave_the_run_bit_identical(tmp_path):
         GoalReason.WRONG_NAMES, GoalReason.IN_THE_PAST, GoalReason.OUTSIDE_ENVELOPE, GoalReason.MALFORMED]
     for key in plain:
         assert np.array_equal(ts[key], plain[key]), key
-    assert exp.controller.ppf.epochs == 0
+    assert exp.controller.ppf.epochs == 0 and "epochs" not in m and m == {**m0, "wall_s": m["wall_s"],
+                                                                         "realtime_factor": m["realtime_factor"]}
 
 
 @pytest.mark.timeout(300)

@@ -9,6 +9,8 @@
   non-finite signal of the law at that tick, :data:`~wmm_control.control.neural_ppf.LAW_SIGNALS`; "" when not
   known, as in a bag);
 - finite: every array of the time series is finite everywhere;
+- epochs (only when live goals re-armed the envelope: more than one epoch): per epoch {t0_s, ppf_violations,
+  ppf_min_margin}; an epoch starts where μ rises (:func:`epoch_starts`);
 - diverged: some e_j non-finite or beyond DIVERGED_WIDTHS envelope widths, |e_j| > 10 (a_j + b_j) μ_j; or Ŵ,
   V̂ or α̂ non-finite (‖Ŵ‖, ‖V̂‖, α̂ of the time series); or law failures in more than DIVERGED_LAW_FAILURES
   of the steps; ``diverged_reason`` (one line) says which, when diverged.
@@ -25,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["compute_metrics", "json_native", "TRANSIENT_S", "DIVERGED_WIDTHS", "DIVERGED_LAW_FAILURES"]
+__all__ = ["compute_metrics", "json_native", "epoch_starts", "TRANSIENT_S", "DIVERGED_WIDTHS", "DIVERGED_LAW_FAILURES"]
 
 TRANSIENT_S = 10.0
 DIVERGED_WIDTHS = 10.0  # diverged: some |e_j| beyond this many envelope widths (a_j + b_j) μ_j
@@ -119,11 +121,26 @@ def compute_metrics(ts: dict, *, a, b, tau_max: float, scenario: str, controller
     }
     if first:
         m["first_law_failure"] = first
+    starts = epoch_starts(mu) if n else []
+    if len(starts) > 1:  # live goals re-armed the envelope: violations and margins per epoch (control.goals)
+        ends = starts[1:] + [n]
+        m["epochs"] = [{"t0_s": float(t[i]), "ppf_violations": int(np.sum(~np.all(inside[i:j], axis=1))),
+                        "ppf_min_margin": float(np.min(margin[i:j]))} for i, j in zip(starts, ends)]
     if reasons:
         m["diverged_reason"] = "; ".join(reasons)
     if extra:
         m.update(extra)
     return json_native(m)
+
+
+def epoch_starts(mu: np.ndarray) -> list[int]:
+    """Rows where an envelope epoch starts: 0, and every row whose μ_j rose for some j (μ of (18) never rises
+    within an epoch; a live goal's switch re-arms it wider: PPF.rearm)."""
+    if not len(mu):
+        return []
+    with np.errstate(invalid="ignore"):
+        rose = np.any(mu[1:] > mu[:-1] * (1 + 1e-12), axis=1)
+    return [0] + [int(i) + 1 for i in np.flatnonzero(rose)]
 
 
 def _divergence(ts: dict, a: np.ndarray, b: np.ndarray, outputs: list[str], law_failures: int,

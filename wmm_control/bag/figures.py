@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from wmm_control.metrics import epoch_starts
+
 from wmm_control.bag.errors import BagError
 from wmm_control.metrics import TRANSIENT_S
 
@@ -146,12 +148,17 @@ def fig6_errors(ts: dict, out: Path, *, outputs, a, b, title: str = "") -> Path:
     axes = fig.subplots(p, 2, squeeze=False)
     t_m = min(TRANSIENT_S, 0.5 * (t[-1] - t[0])) + t[0]
     late = t >= t_m
+    switches = epoch_starts(mu)[1:]
     for j in range(p):
         for c, ax in enumerate(axes[j]):
             rows = np.flatnonzero(late) if c == 1 else np.arange(len(t))
             s = rows[_stride(len(rows))]
             _envelope(ax, t[rows], mu[rows, j], a[j], b[j], _stride(len(rows)), label=(j == 0))
             ax.plot(t[s], e[s, j], color="tab:red", lw=1.0, label=f"e_{j + 1}" if j == 0 else None)
+            for k, i in enumerate(i for i in switches if len(rows) and rows[0] <= i <= rows[-1]):  # live goals:
+                # each re-armed envelope epoch starts here
+                ax.axvline(t[i], color="tab:purple", lw=0.8, ls="--",
+                           label="goal switch (envelope re-armed)" if j == 0 and k == 0 else None)
             ax.set_ylabel(f"e_{j + 1} ({_label(outputs[j])}) [{_unit(outputs[j])}]", fontsize=8)
             ax.grid(True, alpha=0.3)
             if c == 1 and len(rows):  # magnified onto the error, with the bounds at the window's end in view

@@ -75,6 +75,10 @@ def summary_table(m: dict) -> str:
                 f"{m['nominal_steps_per_s']:g} steps/s" if "realtime_steps_per_s" in m else "")
         lines.append(("recording: every message of the run" if m["recording_complete"] else
                       f"recording: INCOMPLETE, {m['recording_lost']} messages of the run not recorded") + rate)
+    if m.get("epochs"):  # live goals re-armed the envelope
+        lines.append("envelope epochs (live goals): " + "; ".join(
+            f"from {ep['t0_s']:.3f} s: {ep['ppf_violations']} violations, min margin {ep['ppf_min_margin']:.3f}"
+            for ep in m["epochs"]))
     slip = [k for k in SLIP_METRICS if k in m]
     if slip:
         lines.append("wheel slip, RMS over the run and all wheels [m/s] (0 = the wheels roll without slipping):")
@@ -89,7 +93,7 @@ _RECORDING_KEYS = {"recording_lost", "recording_complete", "realtime_steps_per_s
                    "realtime_held"}
 _KEYS = {*_RECORDING_KEYS, "scenario", "controller", "plant", "duration_s", "dt_s", "steps", "outputs", "actuators", "ppf_violations",
          "ppf_min_margin", "rms_error", "rms_error_transient", "rms_error_steady", "max_abs_error_steady",
-         "max_abs_torque", "saturation_fraction", "finite", "wall_s", "realtime_factor"}
+         "max_abs_torque", "saturation_fraction", "finite", "wall_s", "realtime_factor", "epochs"}
 
 
 def _ratio(num: float, den: float) -> float | None:

@@ -166,7 +166,7 @@ def test_refused_goals_leave_the_run_bit_identical(tmp_path):
 def test_lockstep_with_a_goal_schedule_equals_the_headless_run():
     """The three nodes in one executor (lockstep over DDS); the probe sends config/goals_two.yaml's goals on
     /wmm_controller/joint_trajectory when the sim reaches their send times: every tick equals the headless run
-    with the same schedule (1e-9 of the signal's scale), both goals accepted, two epochs."""
+    with the same schedule (1e-11 of the signal's scale), both goals accepted, two epochs."""
     from rclpy.serialization import serialize_message  # noqa: F401 - (rclpy present: the node test)
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -199,4 +199,5 @@ def test_lockstep_with_a_goal_schedule_equals_the_headless_run():
             got = stack.signal(sig)
             scale = max(1.0, float(np.max(np.abs(ts[sig]))))
             assert got.shape == ts[sig].shape, sig
-            assert np.max(np.abs(got - ts[sig])) < 1e-9 * scale, (sig, float(np.max(np.abs(got - ts[sig]))))
+            # (measured: y, y_d, e, μ, ε within 3e-15 of the scale, z 3e-14, τ_cmd 8e-13, τ 3e-12)
+            assert np.max(np.abs(got - ts[sig])) < 1e-11 * scale, (sig, float(np.max(np.abs(got - ts[sig]))))

@@ -25,7 +25,10 @@ from wmm_control.scenario import load_scenario
 pytestmark = pytest.mark.timeout(240)
 
 CONFIG = Path("config/paper_fig5_9.yaml").resolve()
-DURATION = 6.0  # the last window of a killed reference node reaches ~1 s ahead: the run must outlast it
+DURATION = 6.0  # the last window of a killed reference node reaches ~1 s ahead (preview_s 0.5 here): the run must
+# outlast it
+SHORT = "preview_s:=0.5"  # the reference node's old 1 s window, so that killing it stalls the run (the default 10 s
+# horizon outlasts the run: test_a_killed_reference_node_costs_nothing_within_the_horizon)
 
 
 @pytest.fixture
@@ -55,7 +58,7 @@ def _stands_still(obs: Observer, seconds: float) -> tuple[int, int]:
 def test_lockstep_resumes_after_a_node_is_killed_and_restarted(stack, victim):
     start, obs = stack
     sim = start("sim_node", f"duration:={DURATION}")
-    nodes = {"reference_node": start("reference_node"), "controller_node": start("controller_node")}
+    nodes = {"reference_node": start("reference_node", SHORT), "controller_node": start("controller_node")}
     assert obs.spin_until(lambda: obs.sim_ns >= 1_000_000_000, 60.0), "the run did not start"
     nodes[victim].proc.kill()
     nodes[victim].wait(5.0)
@@ -67,7 +70,7 @@ def test_lockstep_resumes_after_a_node_is_killed_and_restarted(stack, victim):
                             obs.messages.get("wmm_controller", ""), 4.0)
     assert warned, f"the stall was not reported: {obs.messages}"
     assert obs.sim_ns == t_stop and sim.alive()
-    start(victim, tag="_2")
+    start(victim, *((SHORT,) if victim == "reference_node" else ()), tag="_2")
     assert obs.spin_until(lambda: not sim.alive(), 90.0), "the run did not resume"
     obs.spin_for(0.3)
     assert sim.returncode == 0, sim.tail()
@@ -77,6 +80,24 @@ def test_lockstep_resumes_after_a_node_is_killed_and_restarted(stack, victim):
         assert obs.values["wmm_sim"]["controller_pairings"] == "2", obs.values["wmm_sim"]
     print(f"\n{victim} killed at sim t = {t_stop * 1e-9:.3f} s; resumed; sim events: "
           f"{ {k: v for k, v in obs.values['wmm_sim'].items() if k.startswith(('events/', 'rejected/'))} }")
+
+
+def test_a_killed_reference_node_costs_nothing_within_the_horizon(stack):
+    """Lockstep with the default 10 s horizon: the reference node killed at 1 s of a 6 s run is never missed —
+    the run goes to its end without a restart, the controller never waits for a window."""
+    start, obs = stack
+    sim = start("sim_node", f"duration:={DURATION}")
+    ref = start("reference_node")
+    start("controller_node")
+    assert obs.spin_until(lambda: obs.sim_ns >= 1_000_000_000, 60.0), "the run did not start"
+    ref.proc.kill()
+    ref.wait(5.0)
+    assert obs.spin_until(lambda: not sim.alive(), 90.0), "the run did not finish"
+    obs.spin_for(0.3)
+    assert sim.returncode == 0, sim.tail()
+    assert int(obs.values["wmm_sim"]["steps"]) == round(DURATION / 0.001)
+    ctl = obs.values["wmm_controller"]
+    assert "events/reference_wait" not in ctl and ctl.get("waiting_for_reference") != "True", ctl
 
 
 def test_a_second_sim_refuses_to_start_and_the_first_run_is_unchanged(tmp_path, private_domain):

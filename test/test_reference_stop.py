@@ -35,24 +35,45 @@ def _pid_of(params: Path, node: str, timeout_s: float = 60.0) -> int:
     raise AssertionError(f"no {node} process for {params}")
 
 
-def test_a_reference_node_stopped_for_3_s_costs_the_realtime_run_nothing(tmp_path, private_domain):
+def _demo_with_a_stop(tmp_path, node: str, *extra: str) -> tuple[int, Path, str]:
+    """`wmm demo` realtime 7 s with ``node`` SIGSTOPped for STOP_S once the run is under way: (exit code, the
+    run folder, the demo's output)."""
     out, log = tmp_path / "run", tmp_path / "demo.log"
     with log.open("w") as f:
         proc = subprocess.Popen([WMM, "demo", "--config", "config/default.yaml", "--duration", "7",
                                  "--set", "sim.mode=realtime", "--set", "controller.mode=realtime", "--out", str(out),
-                                 "--no-figures", "--no-progress", "--min-law-coverage", "0"],
+                                 "--no-figures", "--no-progress", *extra],
                                 stdout=f, stderr=subprocess.STDOUT, env=dict(os.environ), start_new_session=True)
     try:
-        pid = _pid_of(out / "params.yaml", "reference_node")
+        pid = _pid_of(out / "params.yaml", node)
         time.sleep(4.0)  # the stack starts; the realtime run is under way (it lasts 7 s)
         os.kill(pid, signal.SIGSTOP)
         time.sleep(STOP_S)
         os.kill(pid, signal.SIGCONT)
-        assert proc.wait(180) == 0, log.read_text()
+        code = proc.wait(180)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGTERM)
             proc.wait(30)
+    return code, out, log.read_text()
+
+
+def test_a_controller_stopped_for_3_s_is_scored_honestly_and_exit_1(tmp_path, private_domain):
+    """The law cannot answer while its process is stopped: those states are counted against the run (law
+    coverage at most 4/7 of a 7 s run with a 3 s stop, whatever the machine), scored from their state (not the
+    last tick's error), and `wmm demo` exits 1 with the coverage line."""
+    code, out, text = _demo_with_a_stop(tmp_path, "controller_node")
+    m = json.loads((out / "metrics.json").read_text())
+    assert code == 1 and "law coverage" in text and "below 0.9" in text, text
+    assert m["law_coverage"] < 4.5 / 7 and m["unscored_states"] == 0
+    held = m["state_count"] - m["law_ticks"]
+    assert held > 2000 and f"the law did not run on" in text and "are scored from their state" in text, text
+    assert m["zero_effort_ticks"] > 2000 and m["zero_effort_by_reason"].get("watchdog", 0) > 1000
+
+
+def test_a_reference_node_stopped_for_3_s_costs_the_realtime_run_nothing(tmp_path, private_domain):
+    code, out, text = _demo_with_a_stop(tmp_path, "reference_node", "--min-law-coverage", "0")
+    assert code == 0, text
     m = json.loads((out / "metrics.json").read_text())
     assert m["complete"] and m["unscored_states"] == 0 and m["scored_states"] == m["state_count"] > 6000
     events, pubs = {}, []

@@ -109,7 +109,9 @@ def test_a_restarted_sim_ends_the_bags_run(stack, tmp_path, capsys, stop_on_sim_
     first = start("sim_node", "duration:=0.0", f"wait_for_subscribers:=[{RECORDER}]")  # until stopped
     assert obs.spin_until(lambda: obs.sim_ns >= 700_000_000, 120.0), "the run did not start"
     first.proc.kill()
-    obs.spin_for(3.0)  # (longer than the recorder's 2 s partner timeout: the new sim is no second writer)
+    obs.spin_for(5.0)  # (longer than the recorder's 2 s partner timeout, with room for a recorder behind on a
+    # loaded machine: it times the silence from the last message it took; within 2 s the new sim is a second
+    # writer, the known limit of docs/ros_interface.md "One run per bag")
     second = start("sim_node", "duration:=1.0", f"wait_for_subscribers:=[{RECORDER}]", tag="_2")
     assert second.wait(120.0) and second.returncode == 0, second.tail()
     if stop_on_sim_exit:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from wmm_control.bag.errors import BagError
-from wmm_control.bag.recording import recording_report
+from wmm_control.bag.recording import custom_dict, recording_report
 from wmm_control.bag.figures import comparison_figure, make_figures
 from wmm_control.bag.reader import read_bag
 from wmm_control.bag.scoring import MIN_LAW_COVERAGE, coverage_problem
@@ -99,7 +99,7 @@ def _mixed(br) -> str:
 def _ended_early(br) -> bool:
     """Whether the bag's run ended with a ~/reset or a restart of the sim (wmm.run_end): not a whole run, even
     when it has no duration to reach."""
-    return _json_dict(br.custom.get("wmm.run_end")).get("reason") in _RUN_ENDS
+    return custom_dict(br.custom, "wmm.run_end").get("reason") in _RUN_ENDS
 
 
 def _incomplete(br) -> str:
@@ -107,12 +107,8 @@ def _incomplete(br) -> str:
     duration = br.loop["scenario_duration_s"]
     why = (f"incomplete run: the sim reached {br.loop['sim_time_s']:.3f} s of the scenario's {duration:g} s"
            if duration > 0 else f"incomplete run: the sim reached {br.loop['sim_time_s']:.3f} s")
-    try:
-        end = json.loads(br.custom.get("wmm.end_of_run") or "null")
-    except ValueError:
-        end = None
-    reason = end.get("reason") if isinstance(end, dict) else None
-    run_end = _json_dict(br.custom.get("wmm.run_end"))
+    reason = custom_dict(br.custom, "wmm.end_of_run").get("reason")
+    run_end = custom_dict(br.custom, "wmm.run_end")
     if run_end.get("reason") in _RUN_ENDS:  # one run per bag: what ended this one
         nxt = run_end.get("next")
         return why + (f" (it ended with {_RUN_ENDS[run_end['reason']]}"
@@ -123,22 +119,14 @@ def _incomplete(br) -> str:
 _RUN_ENDS = {"reset": "a ~/reset", "restart": "a restart of the sim (a new /clock writer)"}
 
 
-def _json_dict(text) -> dict:
-    try:
-        value = json.loads(text or "null")
-    except (TypeError, ValueError):
-        return {}
-    return value if isinstance(value, dict) else {}
-
-
 def _run_notes(br) -> list[str]:
     """Where this bag's run stands among its recording's bags (wmm.run_start / wmm.run_end), as notes."""
-    start = _json_dict(br.custom.get("wmm.run_start"))
+    start = custom_dict(br.custom, "wmm.run_start")
     notes = []
     if start.get("reason") in _RUN_ENDS and isinstance(start.get("previous"), str):
         notes.append(f"run {start.get('run', '?')} of its recording: it began after {_RUN_ENDS[start['reason']]}; "
                      f"the run before it is in the bag {start['previous']}")
-    late = _json_dict(br.custom.get("wmm.previous_run_messages"))
+    late = custom_dict(br.custom, "wmm.previous_run_messages")
     if late:
         notes.append(f"{sum(v for v in late.values() if isinstance(v, int))} messages of the run before came after "
                      "its end and were left out of this bag")

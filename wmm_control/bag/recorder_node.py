@@ -186,6 +186,7 @@ class RecorderNode(Node):
         self._scenario_text = scenario_text
         self._bag_custom()
         self.run_index = 1  # which of this recorder's bags, one run each, is being written
+        self.received = 0
         self._new_run_state()
         wanted = self.p["topics"] or list(DEFAULT_TOPICS)
         self._record = {t for t in wanted if not self._excluded(t)}
@@ -196,7 +197,6 @@ class RecorderNode(Node):
         self._canon: dict[str, str] = {}  # ... and back
         self._stamped: set[str] = set()
         self._tol_ns = int(self.p["stamp_tolerance_s"] * 1e9)
-        self.received = 0
         self.cutoff_src_ns: int | None = None  # set on a stop request: later messages are not recorded
         self.after_cutoff = 0
         self.finished = False
@@ -239,7 +239,7 @@ class RecorderNode(Node):
         self._tallies: dict[str, dict[int, int]] = {}
         self.published: dict[str, int] = {}  # the announced totals (sim and controller), at the end
         self._end_s = 0.0  # when it came [s, monotonic]
-        self._progress = (self.received if hasattr(self, "received") else 0, 0.0)  # (received, when): the end wait
+        self._progress = (self.received, 0.0)  # (received, when): the end wait
         self._answered_ns: dict[str, int] = {}  # lockstep: newest stamp seen on the answer streams
         self._gave_up: dict[str, int] = {}  # what the end wait gave up on
         self.incomplete = ""  # what the bag lacks, one line ('' = nothing): account()

@@ -16,7 +16,7 @@ import json
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["RecordingReport", "recording_report", "RATE_HELD"]
+__all__ = ["RecordingReport", "recording_report", "custom_json", "custom_dict", "RATE_HELD"]
 
 RATE_HELD = 0.99  # a realtime run held its rate when it stepped at least this fraction of 1/dt (as the sim's WARN)
 
@@ -33,12 +33,19 @@ class RecordingReport:
     integrity: str = ""  # one line when the run cannot be trusted (a controller takeover): exit 4
 
 
-def _json(custom: dict, key: str, default):
+def custom_json(custom: dict, key: str, default):
+    """The JSON value of ``custom[key]`` (a bag's custom_data entry), ``default`` when absent or not JSON."""
     try:
         value = json.loads(custom.get(key) or "null")
     except (TypeError, ValueError):
         return default
     return default if value is None else value
+
+
+def custom_dict(custom: dict, key: str) -> dict:
+    """:func:`custom_json` of an entry that must be a mapping ({} otherwise)."""
+    value = custom_json(custom, key, {})
+    return value if isinstance(value, dict) else {}
 
 
 def _counts(value) -> dict[str, int]:
@@ -57,9 +64,9 @@ def _rate(value) -> float | None:
 def recording_report(custom: dict) -> RecordingReport:
     """The report of a bag's ``custom_data`` (tolerant: malformed entries count as absent)."""
     rep = RecordingReport()
-    lost = {t: n for t, n in _counts(_json(custom, "wmm.lost", {})).items() if n}
-    published = _counts(_json(custom, "wmm.published", {}))
-    end = _json(custom, "wmm.end_of_run", {})
+    lost = {t: n for t, n in _counts(custom_json(custom, "wmm.lost", {})).items() if n}
+    published = _counts(custom_json(custom, "wmm.published", {}))
+    end = custom_json(custom, "wmm.end_of_run", {})
     end = end if isinstance(end, dict) else {}
     total = sum(lost.values())
     rep.metrics["recording_lost"] = total

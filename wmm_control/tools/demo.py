@@ -168,9 +168,9 @@ def _watch(nodes: dict, total_s: float, timeout_s: float, progress: bool | None,
     problem = ""
     try:
         while nodes["sim_node"].alive():
+            if not rclpy.ok():  # rclpy's signal handler shut the context down: the same Ctrl-C
+                raise KeyboardInterrupt
             try:
-                if not rclpy.ok():
-                    raise RuntimeError("the context was shut down")
                 rclpy.spin_once(node, timeout_sec=0.2)
             except Exception:  # noqa: BLE001 - re-raised unless rclpy's signal handler caused it
                 if rclpy.ok():

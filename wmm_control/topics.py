@@ -18,7 +18,8 @@ keeps only ``depth`` unacknowledged samples, so the recorded streams are publish
 __all__ = ["CLOCK", "JOINT_STATES", "ODOM", "REFERENCE", "COMMANDS", "JOINT_COMMANDS", "INTERNALS", "DIAGNOSTICS",
            "APPLIED", "MARKERS", "CLOCK_ABS", "JOINT_STATES_ABS", "ODOM_ABS", "REFERENCE_ABS", "COMMANDS_ABS",
            "JOINT_COMMANDS_ABS", "INTERNALS_ABS", "DIAGNOSTICS_ABS", "APPLIED_ABS", "MARKERS_ABS", "SIM_STREAMS",
-           "STACK_STREAMS", "RECORDED_DEPTH", "publish_every", "canonical", "GOALS", "GOALS_ABS"]
+           "STACK_STREAMS", "RECORDED_DEPTH", "publish_every", "canonical", "GOALS", "GOALS_ABS", "ROBOT_DESCRIPTION",
+           "ROBOT_DESCRIPTION_ABS"]
 
 CLOCK = "/clock"
 JOINT_STATES = "joint_states"
@@ -27,6 +28,7 @@ REFERENCE = "reference"
 COMMANDS = "wmm_controller/commands"  # Float64MultiArray: realtime input of the sim (manual, ros2_control-style)
 JOINT_COMMANDS = "wmm_controller/joint_commands"  # stamped JointState: the controller's command (protocol v2)
 INTERNALS = "wmm_controller/internals"
+ROBOT_DESCRIPTION = "robot_description"  # std_msgs/String, transient local: the sim's robot as URDF
 GOALS = "wmm_controller/joint_trajectory"  # trajectory_msgs/JointTrajectory: live goals (JTC's ~/joint_trajectory)
 DIAGNOSTICS = "diagnostics"  # relative too: each stack's own (remap to /diagnostics to merge several)
 APPLIED = "wmm_sim/applied"  # stamped JointState: the effort the sim applied over each step, and its source
@@ -64,3 +66,4 @@ DIAGNOSTICS_ABS = canonical(DIAGNOSTICS)
 APPLIED_ABS = canonical(APPLIED)
 MARKERS_ABS = canonical(MARKERS)
 GOALS_ABS = canonical(GOALS)
+ROBOT_DESCRIPTION_ABS = canonical(ROBOT_DESCRIPTION)

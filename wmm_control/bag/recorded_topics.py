@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from wmm_control.topics import (APPLIED_ABS, CLOCK_ABS, COMMAND_DEPTH, COMMANDS_ABS, DIAGNOSTICS_ABS, GOALS_ABS,
-                                INTERNALS_ABS,
+                                INTERNALS_ABS, ROBOT_DESCRIPTION_ABS,
                                 JOINT_COMMANDS_ABS, JOINT_STATES_ABS, MARKERS_ABS, ODOM_ABS, RECORDED_DEPTH,
                                 REFERENCE_ABS)
 
@@ -67,12 +67,13 @@ DEFAULT_TOPICS: dict[str, TopicSpec] = {
     "/rosout": TopicSpec("/rosout", "rcl_interfaces/msg/Log", depth=1000),
     MARKERS_ABS: TopicSpec(MARKERS_ABS, "visualization_msgs/msg/MarkerArray", depth=100),  # the robot, for Foxglove
     GOALS_ABS: TopicSpec(GOALS_ABS, "trajectory_msgs/msg/JointTrajectory", depth=10),  # live goals (the analysis)
+    ROBOT_DESCRIPTION_ABS: TopicSpec(ROBOT_DESCRIPTION_ABS, "std_msgs/msg/String", depth=1, transient_local=True),
 }
 
 # The topics the stack owns: relative names in the nodes (they move with a namespace); the others (/clock,
 # /parameter_events, /rosout) are global.
 OWNED = (JOINT_STATES_ABS, ODOM_ABS, APPLIED_ABS, REFERENCE_ABS, COMMANDS_ABS, JOINT_COMMANDS_ABS, INTERNALS_ABS, DIAGNOSTICS_ABS,
-         MARKERS_ABS, GOALS_ABS)
+         MARKERS_ABS, GOALS_ABS, ROBOT_DESCRIPTION_ABS)
 
 
 def node_topic(name: str) -> str:

@@ -63,6 +63,19 @@ class LoadedRobot:
             raise ModelError(f"robot file {path}: {err}") from err
         self.description: RobotDescription = read_description(self.mj_model, path)
         self._pinocchio: dict[float, object] = {}
+        self._urdf: str | None = None
+
+    def urdf(self) -> str:
+        """The file as URDF (:mod:`wmm_control.model.urdf`: robot_description), generated once from the compiled
+        model (no second read of the file)."""
+        if self._urdf is None:
+            from wmm_control.model.urdf import urdf_from_mujoco
+
+            try:
+                self._urdf = urdf_from_mujoco(self.mj_model, self.path.stem)
+            except ValueError as err:
+                raise ModelError(str(err)) from err
+        return self._urdf
 
     def __repr__(self) -> str:
         return f"LoadedRobot({str(self.path)!r}, sha256={self.sha256[:12]})"

@@ -35,7 +35,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from wmm_control.topics import COMMAND_DEPTH, RECORDED_DEPTH  # (the topic names are wmm_control.topics')
 
 __all__ = ["STATE_QOS", "STATE_READER_REALTIME_QOS", "COMMAND_QOS", "COMMAND_READER_QOS", "INTERNALS_QOS",
-           "REFERENCE_QOS", "GOAL_QOS", "CLOCK_QOS", "CLOCK_READER_QOS", "DIAGNOSTICS_QOS",
+           "REFERENCE_QOS", "GOAL_QOS", "DESCRIPTION_QOS", "CLOCK_QOS", "CLOCK_READER_QOS", "DIAGNOSTICS_QOS",
            "SERVICE_DEPTH", "SERVICE_QOS"]
 
 
@@ -55,6 +55,7 @@ COMMAND_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=Reli
                                 durability=DurabilityPolicy.VOLATILE)
 INTERNALS_QOS = _reliable(RECORDED_DEPTH)
 REFERENCE_QOS = _reliable(1, transient_local=True)
+DESCRIPTION_QOS = _reliable(1, transient_local=True)  # robot_description (as robot_state_publisher)
 GOAL_QOS = _reliable(10)  # live goals: reliable, volatile (a goal is for now, not for a late joiner)
 CLOCK_QOS = _reliable(RECORDED_DEPTH, transient_local=True)
 CLOCK_READER_QOS = _reliable(100, transient_local=True)  # polled: every sample checked, the newest kept

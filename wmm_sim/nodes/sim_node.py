@@ -35,6 +35,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from wmm_control.errors import ConfigError
 from wmm_control.model.loaded import load_robot
+from wmm_sim.nodes.robot_description import publish_robot_description
 from wmm_control import topics
 from wmm_control.nodes import qos
 from wmm_control.nodes.graph import clock_error
@@ -91,6 +92,7 @@ class SimNode(Node):
         if note:
             self.get_logger().warn(note)
         self.out = DdsSimOutbox(self, desc, NODE_NAME)
+        self._description_pub = publish_robot_description(self, self.robot)  # URDF on robot_description
         self._cmd_group = HotCallbackGroup()
         self._jcmd_sub = self.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_joint_command,
                                                   qos.COMMAND_READER_QOS, raw=True, callback_group=self._cmd_group)

@@ -53,6 +53,7 @@ setup(
         (f"share/{PACKAGE_NAME}", ["package.xml"]),
         (f"share/{PACKAGE_NAME}/config", files("config/*.yaml")),
         (f"share/{PACKAGE_NAME}/config/campaigns", files("config/campaigns/*.yaml")),
+        (f"share/{PACKAGE_NAME}/config/goals", files("config/goals/*.yaml")),
         (f"share/{PACKAGE_NAME}/models", files("wmm_sim/models/*")),
         (f"lib/{PACKAGE_NAME}", [f"scripts/{exe}" for exe in NODE_ENTRY_POINTS]),
     ],

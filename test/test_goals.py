@@ -17,7 +17,7 @@ from wmm_control.scenario import load_scenario
 from wmm_control.wire.trajectory import JointTrajectoryData
 
 OUT = ["x_R", "y_R", "arm_joint1", "arm_joint2"]
-SCHEDULE = "config/goals_two.yaml"
+SCHEDULE = "config/goals/two_goals.yaml"
 
 
 def circle(t_ns):
@@ -164,7 +164,7 @@ def test_refused_goals_leave_the_run_bit_identical(tmp_path):
 
 @pytest.mark.timeout(300)
 def test_lockstep_with_a_goal_schedule_equals_the_headless_run():
-    """The three nodes in one executor (lockstep over DDS); the probe sends config/goals_two.yaml's goals on
+    """The three nodes in one executor (lockstep over DDS); the probe sends config/goals/two_goals.yaml's goals on
     /wmm_controller/joint_trajectory when the sim reaches their send times: every tick equals the headless run
     with the same schedule (1e-11 of the signal's scale), both goals accepted, two epochs."""
     from rclpy.serialization import serialize_message  # noqa: F401 - (rclpy present: the node test)

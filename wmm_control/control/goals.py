@@ -208,7 +208,7 @@ def _ns(x, what: str) -> int:
 
 def load_schedule(path) -> list[ScheduledGoal]:
     """A goal schedule (YAML: ``goals: [{send_at, stamp, joint_names, points: [{time_from_start, positions,
-    velocities?, accelerations?}]}]``, times in s; config/goals_two.yaml) → entries in sending order. The content
+    velocities?, accelerations?}]}]``, times in s; config/goals/two_goals.yaml) → entries in sending order. The content
     is not judged here (the controller does that, as it does a goal from the wire); a file that is not a
     schedule is a ConfigError."""
     from wmm_control.config_loader import read_data_yaml

@@ -44,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="progress (default: a bar when stderr is a terminal, else a line per 10 %% of sim time; "
                         "with --json, none then)")
     p.add_argument("--goals", metavar="FILE",
-                   help="a live-goal schedule (config/goals_two.yaml): each goal sent at its sim time, as a stack's "
+                   help="a live-goal schedule (config/goals/two_goals.yaml): each goal sent at its sim time, as a stack's "
                         "/wmm_controller/joint_trajectory takes it")
     p.add_argument("--json", action="store_true",
                    help="print the headline metrics as one JSON line (for scripts) instead of the summary table")

@@ -15,6 +15,10 @@ comes in as serialized messages (:mod:`wmm_control.wire`) with their DDS publica
   effort when that state is older than ``state_timeout`` or invalid; past a lapsed window the law holds the
   window's nearest end with zero velocity (``reference_hold``, a WARN: never zero effort); nothing is
   published before the first tick (the realtime sim waits for that answer to t = 0 before it steps).
+- **Live goals** (:meth:`on_goal`: a JointTrajectory on ``~/joint_trajectory``): accepted or refused by the
+  rules of :mod:`wmm_control.control.goals`; the reference of each tick is the goal in force, else the window
+  (:class:`~wmm_control.control.goals.InForce`); a tick whose source differs from the last one's re-arms the
+  envelope (a new epoch of (18): ``events/envelope_rearmed``).
 - **The end of a run** (:meth:`end_run`, on the sim's end-of-run announcement): nothing more is published for
   that run (a command after it would serve no sim and spoil the totals the controller announces); the next
   sim that pairs (a new run) is answered again.

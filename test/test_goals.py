@@ -201,3 +201,14 @@ def test_lockstep_with_a_goal_schedule_equals_the_headless_run():
             assert got.shape == ts[sig].shape, sig
             # (measured: y, y_d, e, μ, ε within 3e-15 of the scale, z 3e-14, τ_cmd 8e-13, τ 3e-12)
             assert np.max(np.abs(got - ts[sig])) < 1e-11 * scale, (sig, float(np.max(np.abs(got - ts[sig]))))
+
+
+def test_a_blended_goal_far_from_the_robot_is_admissible_a_jump_there_is_not():
+    """The envelope check takes the error at the switch: the current error plus the jump at t0. A blended goal
+    starts on the reference in force, so however far its points lie it adds no error at the switch; the same
+    points as a jump at t0 need μ0' = 2·|jump|/b beyond 10 μ0."""
+    far = [50.0, -40.0, 0.0, 0.0]
+    blended, why = make_goal(data(5.0, [(4.0, far)]), OUT, NS, circle, y_now=circle(NS)[0], ppf=ppf())
+    assert why == "" and blended is not None
+    jump, why = make_goal(data(5.0, [(0.0, far)]), OUT, NS, circle, y_now=circle(NS)[0], ppf=ppf())
+    assert jump is None and why == GoalReason.OUTSIDE_ENVELOPE

@@ -24,8 +24,9 @@ stamp = now), and a new goal replaces the one held. The rules here, where JTC ha
   guarantee holds within each epoch and restarts at each.
 - **Refusals** (a reason, the running trajectory untouched): names that are not the outputs, no point,
   non-increasing or malformed times, a point without one value per output, non-finite values, a start in
-  the past beyond the tolerance, and a goal whose error at t0 (from the newest state) would need an envelope
-  wider than ``MAX_MU0_SCALE`` × the configured μ0 (no admissible envelope).
+  the past beyond the tolerance, and a goal whose error at the switch — estimated as the newest state's error
+  now plus the jump the goal makes at t0 (none when blended) — would need an envelope wider than
+  ``MAX_MU0_SCALE`` × the configured μ0 (no admissible envelope).
 """
 
 from __future__ import annotations
@@ -133,7 +134,9 @@ def make_goal(data: JointTrajectoryData, outputs: list[str], now_ns: int, in_for
         else:
             Yd, Ydd = _spline_rates(ts, Y, v0 if not jump else np.zeros(p))
     if y_now is not None and ppf is not None:
-        mu0 = ppf.epoch_mu0(np.asarray(y_now, dtype=float) - Y[0])
+        # the error at the switch, estimated: the error now plus the jump the goal makes at t0 (0 when blended)
+        e_switch = np.asarray(y_now, dtype=float) - np.asarray(in_force(now_ns)[0], dtype=float) + (y0 - Y[0])
+        mu0 = ppf.epoch_mu0(e_switch)
         if np.any(mu0 > MAX_MU0_SCALE * ppf.packed_mu0_base):
             return None, GoalReason.OUTSIDE_ENVELOPE
     return Goal(t0, PreviewWindow(t_pts, Y, Yd, Ydd)), ""

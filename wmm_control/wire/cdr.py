@@ -26,7 +26,7 @@ import numpy as np
 
 from wmm_control.wire.errors import CdrError, StampError
 
-__all__ = ["joint_state_frame_id", "CdrError", "StampError", "read_odometry", "read_joint_command", "read_float64_array",
+__all__ = ["joint_state_frame_id", "string_seq", "CdrError", "StampError", "read_odometry", "read_joint_command", "read_float64_array",
            "JointStateReader", "JointCommandReader", "JointStateNames", "joint_state", "odometry", "CdrWriter",
            "write_stamp", "JointStateWriter", "Float64ArrayWriter", "StateWriter"]
 
@@ -56,6 +56,19 @@ def _skip_string(buf, off: int, e: str) -> int:
     if end > len(buf):
         raise CdrError("string runs past the end")
     return end
+
+
+def string_seq(buf, off: int, e: str) -> tuple[list[str], int]:
+    """(the strings, the offset after them) of the string[] whose count is at (or aligned after) ``off``."""
+    off = _align(off, 4)
+    (count,) = struct.unpack_from(e + "I", buf, off)
+    off += 4
+    out = []
+    for _ in range(count):
+        start = _align(off, 4) + 4
+        off = _skip_string(buf, off, e)
+        out.append(bytes(buf[start:off - 1]).decode())
+    return out, off
 
 
 def _double_seq(buf, off: int, e: str) -> tuple[int, int]:
@@ -123,13 +136,7 @@ def _joint_state_layout(buf, cache: JointStateNames | None = None):
         if block and buf[names_start:names_start + len(block)] == block:
             names, off = cache.names, names_start + len(block)
         else:
-            (count,) = struct.unpack_from(e + "I", buf, off)
-            off += 4
-            out = []
-            for _ in range(count):
-                start = _align(off, 4) + 4
-                off = _skip_string(buf, off, e)
-                out.append(bytes(buf[start:off - 1]).decode())
+            out, off = string_seq(buf, off, e)
             names = tuple(out)
             if cache is not None:
                 cache.block, cache.names = bytes(buf[names_start:off]), names

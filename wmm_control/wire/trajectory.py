@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wmm_control.wire.cdr import _align, _double_seq, _endian, _skip_string
+from wmm_control.wire.cdr import _align, _double_seq, _endian, _skip_string, string_seq
 from wmm_control.wire.errors import CdrError
 
 __all__ = ["JointTrajectoryData", "read_joint_trajectory", "trajectory_stamp", "trajectory_tag", "TRAJECTORY_TAG"]
@@ -62,14 +62,7 @@ def read_joint_trajectory(buf) -> JointTrajectoryData:
         start = 4 + 8 + 4
         end = _skip_string(buf, 4 + 8, e)  # header.frame_id
         frame_id = bytes(buf[start:max(end - 1, start)]).decode()
-        off = _align(end, 4)
-        (count,) = struct.unpack_from(e + "I", buf, off)
-        off += 4
-        names = []
-        for _ in range(count):
-            start = _align(off, 4) + 4
-            off = _skip_string(buf, off, e)
-            names.append(bytes(buf[start:off - 1]).decode())
+        names, off = string_seq(buf, end, e)
         off = _align(off, 4)
         (npts,) = struct.unpack_from(e + "I", buf, off)
         off += 4
